@@ -1,0 +1,63 @@
+# The experiment. Values follow ../shared/spec/plant.md (names in comments); SI units
+# unless a key says otherwise (altitudes in km, speeds as Mach numbers at the edges).
+seed: 0
+
+channel:                       # spec section 1
+  length: 3.0                  # L, m
+  groups: 100                  # piecewise-constant beam-current values (3 cm each)
+  sensors: 5                   # x = 0, 0.75, 1.5, 2.25, 3.0 m -> 4 sections of 25 groups
+  area: 0.0625                 # A, m^2 (constant: 0.25 m x 0.25 m)
+  beam_path: 0.25              # Z, m
+  magnetic_field: 7.0          # B, T
+  load_factor: 0.5             # k
+  group_beam_area: 0.0075      # a_g = 0.03 m x 0.25 m, m^2 (I_b = j_b a_g)
+
+gas:
+  gamma: 1.4                   # calorically perfect air
+  gas_constant: 287.05         # R, J/(kg K), only where a temperature is wanted
+
+plasma:
+  beam_energy: 20.0e+3          # eps_b, V (20 keV electrons)
+  ion_pair_energy: 34.0        # Y, eV per ion pair in air
+  recombination: 2.0e-13       # beta, m^3/s (nominal model)
+  mobility_density: 1.0e+24     # muN, 1/(V m s)
+  inlet_electron_density: 1.0e+12   # n_e at the inlet, 1/m^3
+
+limits:
+  choke_mach: 1.05             # M_choke: the pass ends if M falls to this
+  current_min: 0.0             # j_b range, A/m^2
+  current_max: 500.0
+
+actual_plant:                  # spec section 2: the plant the on-line phase flies
+  recombination_factor: 1.6    # beta_actual / beta_nominal
+
+cost:                          # Eq. 3 / Table I, spec section 3
+  exit_mach_target: 1.5        # M_e
+  p1: 20.0
+  q1: 1.0e-5
+  r1: 0.005
+  r2: 25.0
+
+envelope:                      # off-line training data and validation grid
+  altitude_km: [27.0, 33.0]
+  mach: [7.2, 8.8]
+
+verification:                  # Eq. 20
+  altitude_km: [27.0, 30.0, 33.0]
+  mach: [7.2, 8.0, 8.8]
+  report_point: {altitude_km: 30.0, mach: 8.0}
+
+integrator:                    # our choice (spec: step from the local relaxation length)
+  relaxation_fraction: 0.5     # h <= this x local n_e relaxation length v / (2 beta max(n_e, n_eq))
+  max_step: 0.01               # m, upper bound on the RK4 step
+  choke_fraction: 0.05         # h <= this x (M^2 - M_choke^2) / |d(M^2)/dx| near choking
+  choke_min_step: 1.0e-4       # m, smallest step on the way to choking
+  choke_tolerance: 1.0e-9      # m, bisection on the step length that crosses M_choke
+
+validation:                    # the plant validation stage
+  currents: [0.0, 2.5, 11.0, 30.0, 70.0, 150.0, 500.0]   # uniform profiles, A/m^2
+  random_profiles: 4           # random piecewise profiles per grid point, log-uniform 1-100 A/m^2
+  grid_altitude_km: [27.0, 30.0, 33.0]
+  grid_mach: [7.2, 8.0, 8.8]
+  plot_current: 11.0           # A/m^2, the "sensible current" of the profile figure
+  mach_tolerance: 1.0e-4       # spec: exit Mach within 1e-4 of the solve_ivp reference

@@ -1,0 +1,174 @@
+"""Typed experiment configuration, loaded once from ``config/config.yaml`` and validated
+against ``workflow/schemas/config.schema.yaml`` (the same schema the Snakefile uses)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CONFIG = REPO_ROOT / "config" / "config.yaml"
+SCHEMA = REPO_ROOT / "workflow" / "schemas" / "config.schema.yaml"
+
+
+class ConfigError(ValueError):
+    """A config value is missing or out of range; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Channel:
+    length: float
+    """L, channel length, m."""
+    groups: int
+    """Number of piecewise-constant beam-current values along the channel."""
+    sensors: int
+    """Equally spaced sensors including inlet and exit (sections = sensors - 1)."""
+    area: float
+    """A, channel cross-section, m^2 (constant)."""
+    beam_path: float
+    """Z, beam path across the channel, m."""
+    magnetic_field: float
+    """B, T."""
+    load_factor: float
+    """k, Faraday generator load factor."""
+    group_beam_area: float
+    """a_g, area one beam group covers, m^2 (beam current I_b = j_b a_g)."""
+
+
+@dataclass(frozen=True)
+class Gas:
+    gamma: float
+    """Ratio of specific heats."""
+    gas_constant: float
+    """R, J/(kg K)."""
+
+
+@dataclass(frozen=True)
+class Plasma:
+    beam_energy: float
+    """eps_b, beam electron energy, V."""
+    ion_pair_energy: float
+    """Y, energy per ion pair, eV."""
+    recombination: float
+    """beta, dissociative recombination coefficient of the nominal model, m^3/s."""
+    mobility_density: float
+    """muN, electron mobility times number density, 1/(V m s)."""
+    inlet_electron_density: float
+    """n_e at the inlet, 1/m^3."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    choke_mach: float
+    """M_choke: the pass ends if M falls to this."""
+    current_min: float
+    """Lower bound of the beam current density j_b, A/m^2."""
+    current_max: float
+    """Upper bound of j_b, A/m^2."""
+
+
+@dataclass(frozen=True)
+class ActualPlant:
+    recombination_factor: float
+    """beta_actual / beta_nominal: the model error of spec section 2."""
+
+
+@dataclass(frozen=True)
+class Cost:
+    exit_mach_target: float
+    """M_e, prescribed exit Mach number."""
+    p1: float
+    """Weight of the exit-Mach error (Table I)."""
+    q1: float
+    """Weight of the net-power term, per J/kg (Table I)."""
+    r1: float
+    """Weight of the beam-current term, per A^2 m (Table I)."""
+    r2: float
+    """Weight of the choking penalty (Table I)."""
+
+
+@dataclass(frozen=True)
+class Integrator:
+    relaxation_fraction: float
+    """Step as a fraction of the local n_e relaxation length."""
+    max_step: float
+    """Upper bound on the RK4 step, m."""
+    choke_fraction: float
+    """Step as a fraction of the distance to choking, in M^2, near M_choke."""
+    choke_min_step: float
+    """Smallest step while approaching choking, m (the crossing is then bisected)."""
+    choke_tolerance: float
+    """Bisection tolerance on the choke position, m."""
+
+
+@dataclass(frozen=True)
+class Config:
+    seed: int
+    """Seed of every random draw."""
+    channel: Channel
+    gas: Gas
+    plasma: Plasma
+    limits: Limits
+    actual_plant: ActualPlant
+    cost: Cost
+    integrator: Integrator
+    raw: dict[str, Any]
+    """The whole validated mapping, for the stages' own sections."""
+
+    @property
+    def sensor_positions(self) -> list[float]:
+        """x of each sensor, m."""
+        n = self.channel.sensors - 1
+        return [self.channel.length * i / n for i in range(n + 1)]
+
+    @property
+    def groups_per_section(self) -> int:
+        return self.channel.groups // (self.channel.sensors - 1)
+
+
+def _build(cls, data: dict[str, Any]):
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def validate(data: dict[str, Any]) -> None:
+    """Raise ConfigError naming the offending key if ``data`` breaks the schema."""
+    schema = yaml.safe_load(SCHEMA.read_text())
+    error = jsonschema.exceptions.best_match(
+        jsonschema.Draft202012Validator(schema).iter_errors(data))
+    if error is not None:
+        key = ".".join(str(p) for p in error.absolute_path) or "<top level>"
+        raise ConfigError(f"config key '{key}': {error.message}")
+    if data["channel"]["groups"] % (data["channel"]["sensors"] - 1):
+        raise ConfigError("config key 'channel.groups': must divide into the sections")
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load and validate the experiment config (default ``config/config.yaml``)."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    return from_mapping(data)
+
+
+def from_mapping(data: dict[str, Any]) -> Config:
+    """Validate a config mapping (as Snakemake's ``config``) and type it."""
+    validate(data)
+    return Config(
+        seed=data["seed"],
+        channel=_build(Channel, data["channel"]),
+        gas=_build(Gas, data["gas"]),
+        plasma=_build(Plasma, data["plasma"]),
+        limits=_build(Limits, data["limits"]),
+        actual_plant=_build(ActualPlant, data["actual_plant"]),
+        cost=_build(Cost, data["cost"]),
+        integrator=_build(Integrator, data["integrator"]),
+        raw=data,
+    )

@@ -1,0 +1,363 @@
+"""The plant: steady quasi-1D MHD channel with e-beam ionization (spec sections 1-3).
+
+State w = [rho (kg/m^3), v (m/s), P (Pa), n_e (1/m^3)], position x (m) plays the role of
+time. The channel area is constant (spec), so dlnA/dx = 0 and its terms vanish from the
+equations. The cost integrand of Eq. 3 is integrated as a fifth state J with the same
+scheme.
+
+Numerics. The n_e equation is stiff at high current: its relaxation length
+v / (2 beta n_e) falls to about a millimetre. Classic RK4 is kept, but each step is cut
+to ``relaxation_fraction`` of the local relaxation length, measured with
+max(n_e, n_eq), n_eq = sqrt(ionization rate / beta), so that a step opening a group
+with a higher current already sees the relaxation it is heading into. At hλ <= 0.5 RK4
+is well inside its stability region (|hλ| < 2.78) and accurate to ~4e-4 per step on the
+decaying transient. Steps never straddle a group boundary (the current is discontinuous
+there), and near choking they shrink with the distance to M_choke. The crossing of
+M_choke is located inside the step by bisection on the step length. How we know this is
+right: ``reference.py`` integrates the same equations with ``solve_ivp`` (LSODA, rtol
+1e-10, restarted at every group), the validation stage compares the two over the
+envelope, and the tests pin the spec's reference table and the convergence order.
+
+Everything is batched: one call integrates many passes (flight conditions x current
+profiles) in parallel with numba.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .atmosphere import inlet_state
+from .config import Config
+from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
+
+# Layout of the constants vector the kernels read.
+(_GAMMA, _SIGMA, _B2, _K, _QB, _ION, _Q1, _R1AG2, _MC2, _RELAX, _HMAX, _CHOKE, _HMIN, _TOL,
+ _LG) = range(15)
+
+
+@numba.njit(cache=True)
+def rhs(rho, v, P, n, j, beta, c):
+    """dw/dx and the cost integrand for one pass; returns (drho, dv, dP, dn_e, dJ)."""
+    g = c[_GAMMA]
+    k = c[_K]
+    sigma = c[_SIGMA] * n / rho                     # e n_e muN / N, N = rho / m_air
+    q_beam = c[_QB] * j                             # Q_b = j_b eps_b / Z
+    lorentz = -sigma * v * c[_B2] * (1.0 - k)       # S_F
+    p_el = k * (1.0 - k) * sigma * v * v * c[_B2]   # P_el
+    mach2 = rho * v * v / (g * P)
+    dv = ((g - 1.0) / g * (q_beam - p_el) - v * lorentz) / (P * (1.0 - mach2))
+    dlnv = dv / v
+    drho = -rho * dlnv
+    dP = lorentz - rho * v * dv
+    dn = (q_beam * c[_ION] - beta * n * n) / v - n * dlnv
+    dJ = c[_Q1] * (q_beam - p_el) / (rho * v) + c[_R1AG2] * j * j   # Eq. 3 integrand
+    return drho, dv, dP, dn, dJ
+
+
+@numba.njit(cache=True)
+def _rk4(y0, y1, y2, y3, y4, k1, j, beta, c, h):
+    a = rhs(y0 + 0.5 * h * k1[0], y1 + 0.5 * h * k1[1], y2 + 0.5 * h * k1[2],
+            y3 + 0.5 * h * k1[3], j, beta, c)
+    b = rhs(y0 + 0.5 * h * a[0], y1 + 0.5 * h * a[1], y2 + 0.5 * h * a[2],
+            y3 + 0.5 * h * a[3], j, beta, c)
+    d = rhs(y0 + h * b[0], y1 + h * b[1], y2 + h * b[2], y3 + h * b[3], j, beta, c)
+    s = h / 6.0
+    return (y0 + s * (k1[0] + 2.0 * a[0] + 2.0 * b[0] + d[0]),
+            y1 + s * (k1[1] + 2.0 * a[1] + 2.0 * b[1] + d[1]),
+            y2 + s * (k1[2] + 2.0 * a[2] + 2.0 * b[2] + d[2]),
+            y3 + s * (k1[3] + 2.0 * a[3] + 2.0 * b[3] + d[3]),
+            y4 + s * (k1[4] + 2.0 * a[4] + 2.0 * b[4] + d[4]))
+
+
+@numba.njit(cache=True)
+def _flowing(y, c):
+    """True while the step result is finite and above the choking Mach number."""
+    if not (math.isfinite(y[0]) and math.isfinite(y[1]) and math.isfinite(y[2])
+            and math.isfinite(y[3]) and y[0] > 0.0 and y[2] > 0.0):
+        return False
+    return y[0] * y[1] * y[1] / (c[_GAMMA] * y[2]) >= c[_MC2]
+
+
+@numba.njit(cache=True)
+def _step_size(y, k1, j, beta, c):
+    n_eq = math.sqrt(c[_QB] * j * c[_ION] / beta)
+    lam = 2.0 * beta * max(y[3], n_eq) / y[1]
+    h = c[_HMAX]
+    if lam * h > c[_RELAX]:
+        h = c[_RELAX] / lam
+    mach2 = y[0] * y[1] * y[1] / (c[_GAMMA] * y[2])
+    dmach2 = mach2 * (2.0 * k1[1] / y[1] + k1[0] / y[0] - k1[2] / y[2])
+    if dmach2 < 0.0:
+        h_choke = max(c[_CHOKE] * (mach2 - c[_MC2]) / -dmach2, c[_HMIN])
+        h = min(h, h_choke)
+    return h
+
+
+@numba.njit(parallel=True, cache=True)
+def _propagate(w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
+    """Integrate each pass b from w0[b] over the groups of currents[b].
+
+    states (batch, groups + 1, 5) receives [rho, v, P, n_e, J] at every group boundary
+    (NaN past a choke); choke_state (batch, 5) the state where M reached M_choke.
+    """
+    batch, groups = currents.shape
+    for b in numba.prange(batch):
+        y = (w0[b, 0], w0[b, 1], w0[b, 2], w0[b, 3], 0.0)
+        for i in range(5):
+            states[b, 0, i] = y[i]
+        choked[b] = False
+        n_steps = 0
+        for g in range(groups):
+            j = currents[b, g]
+            x = 0.0
+            length = c[_LG]
+            while x < length:
+                k1 = rhs(y[0], y[1], y[2], y[3], j, beta[b], c)
+                h = min(_step_size(y, k1, j, beta[b], c), length - x)
+                y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, h)
+                n_steps += 1
+                if not _flowing(y_new, c):
+                    lo, hi = 0.0, h
+                    while hi - lo > c[_TOL]:
+                        mid = 0.5 * (lo + hi)
+                        trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, mid)
+                        if _flowing(trial, c):
+                            lo = mid
+                            y_new = trial
+                        else:
+                            hi = mid
+                    if lo == 0.0:
+                        y_new = y
+                    choked[b] = True
+                    x_choke[b] = g * length + x + lo
+                    for i in range(5):
+                        choke_state[b, i] = y_new[i]
+                    break
+                y = y_new
+                x = length if h == length - x else x + h
+            if choked[b]:
+                for gg in range(g + 1, groups + 1):
+                    for i in range(5):
+                        states[b, gg, i] = np.nan
+                break
+            for i in range(5):
+                states[b, g + 1, i] = y[i]
+        steps[b] = n_steps
+
+
+def mach_number(w: np.ndarray, gamma: float) -> np.ndarray:
+    """Mach number of states w (..., >= 3): M = v / sqrt(gamma P / rho)."""
+    return w[..., 1] / np.sqrt(gamma * w[..., 2] / w[..., 0])
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Result of integrating a batch over consecutive groups (the kernel's raw output)."""
+
+    states: np.ndarray
+    """(batch, groups + 1, 4) state at each group boundary; NaN past a choke."""
+    cost_integral: np.ndarray
+    """(batch, groups + 1) running integral of Eq. 3's integrand from the segment start."""
+    choked: np.ndarray
+    """(batch,) bool: M fell to M_choke inside the segment."""
+    x_choke: np.ndarray
+    """(batch,) choke position from the segment start, m; NaN if not choked."""
+    choke_state: np.ndarray
+    """(batch, 4) state at the choke; NaN if not choked."""
+    choke_cost_integral: np.ndarray
+    """(batch,) cost integral up to the choke; NaN if not choked."""
+    steps: np.ndarray
+    """(batch,) RK4 steps taken."""
+
+    @property
+    def end_state(self) -> np.ndarray:
+        """(batch, 4) state where the segment ends: its last boundary, or the choke."""
+        return np.where(self.choked[:, None], self.choke_state, self.states[:, -1])
+
+    @property
+    def end_cost_integral(self) -> np.ndarray:
+        return np.where(self.choked, self.choke_cost_integral, self.cost_integral[:, -1])
+
+
+@dataclass(frozen=True)
+class PassResult:
+    """One pass through the whole channel per batch row."""
+
+    exit_mach: np.ndarray
+    """(batch,) Mach number at the exit, or at the choke."""
+    cost: np.ndarray
+    """(batch,) J of Eq. 3 (SI form of spec section 3, choking penalty included)."""
+    choked: np.ndarray
+    """(batch,) bool."""
+    x_choke: np.ndarray
+    """(batch,) choke position, m; NaN if not choked."""
+    sensor_states: np.ndarray
+    """(batch, sensors, 4) w at each sensor; NaN at sensors past a choke."""
+    sensor_mach: np.ndarray
+    """(batch, sensors) Mach number at each sensor; NaN past a choke."""
+    section_utility: np.ndarray
+    """(batch, sections) U_i; the exit terms belong to the section where the pass ends,
+    sections downstream of a choke are NaN (no state, no utility)."""
+    x: np.ndarray | None = None
+    """(groups + 1,) group boundaries, m (profiles only)."""
+    profiles: np.ndarray | None = None
+    """(batch, groups + 1, 4) state at each group boundary (profiles only)."""
+
+
+class Plant:
+    """The channel with one recombination coefficient: the nominal model or the actual plant.
+
+    Parameters
+    ----------
+    config : Config
+        The experiment config (spec values).
+    kind : {"nominal", "actual"}
+        "actual" multiplies beta by ``actual_plant.recombination_factor`` (spec section 2).
+    """
+
+    KINDS = ("nominal", "actual")
+
+    def __init__(self, config: Config, kind: str = "nominal"):
+        if kind not in self.KINDS:
+            raise ValueError(f"unknown plant '{kind}': choose one of {', '.join(self.KINDS)}")
+        self.config = config
+        self.kind = kind
+        ch, pl, it = config.channel, config.plasma, config.integrator
+        self.beta = pl.recombination * (config.actual_plant.recombination_factor
+                                        if kind == "actual" else 1.0)
+        self.gamma = config.gas.gamma
+        self.group_length = ch.length / ch.groups
+        c = np.zeros(15)
+        c[_GAMMA] = config.gas.gamma
+        c[_SIGMA] = ELEMENTARY_CHARGE * pl.mobility_density * AIR_MOLECULE_MASS
+        c[_B2] = ch.magnetic_field ** 2
+        c[_K] = ch.load_factor
+        c[_QB] = pl.beam_energy / ch.beam_path
+        c[_ION] = 1.0 / (ELEMENTARY_CHARGE * pl.ion_pair_energy)
+        c[_Q1] = config.cost.q1
+        c[_R1AG2] = config.cost.r1 * ch.group_beam_area ** 2
+        c[_MC2] = config.limits.choke_mach ** 2
+        c[_RELAX] = it.relaxation_fraction
+        c[_HMAX] = it.max_step
+        c[_CHOKE] = it.choke_fraction
+        c[_HMIN] = it.choke_min_step
+        c[_TOL] = it.choke_tolerance
+        c[_LG] = self.group_length
+        self.constants = c
+
+    # -- building blocks -------------------------------------------------------------
+    def inlet(self, altitude_km, mach) -> np.ndarray:
+        """(batch, 4) free-stream inlet state at altitude (km) and flight Mach."""
+        return inlet_state(np.asarray(altitude_km, float) * 1e3, mach,
+                           self.config.plasma.inlet_electron_density)
+
+    def clip_currents(self, currents) -> np.ndarray:
+        """Currents as a float array clipped to [current_min, current_max] A/m^2."""
+        currents = np.asarray(currents, float)
+        if not np.all(np.isfinite(currents)):
+            raise ValueError("beam currents must be finite")
+        lim = self.config.limits
+        return np.clip(currents, lim.current_min, lim.current_max)
+
+    def propagate(self, state: np.ndarray, currents: np.ndarray) -> Segment:
+        """Integrate a batch over consecutive groups.
+
+        Parameters
+        ----------
+        state : ndarray, shape (batch, 4)
+            w at the first group's upstream boundary.
+        currents : ndarray, shape (batch, groups)
+            j_b of each group, A/m^2 (clipped to the allowed range).
+        """
+        state = np.ascontiguousarray(np.atleast_2d(state), float)
+        currents = np.ascontiguousarray(np.atleast_2d(self.clip_currents(currents)))
+        batch, groups = currents.shape
+        if state.shape != (batch, 4):
+            raise ValueError(f"state must have shape ({batch}, 4), got {state.shape}")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("start states must be finite (mask choked passes first)")
+        states = np.empty((batch, groups + 1, 5))
+        choked = np.zeros(batch, bool)
+        x_choke = np.full(batch, np.nan)
+        choke_state = np.full((batch, 5), np.nan)
+        steps = np.zeros(batch, np.int64)
+        _propagate(state, currents, np.full(batch, self.beta), self.constants,
+                   states, choked, x_choke, choke_state, steps)
+        return Segment(states[..., :4], states[..., 4], choked, x_choke,
+                       choke_state[:, :4], choke_state[:, 4], steps)
+
+    def exit_cost(self, exit_mach: np.ndarray, x_choke: np.ndarray) -> np.ndarray:
+        """Exit terms of Eq. 3: p1 (M - M_e)^2 + r2 (L - x_choke) / L where choked."""
+        cost = self.config.cost
+        penalty = np.where(np.isnan(x_choke), 0.0,
+                           cost.r2 * (self.config.channel.length - x_choke)
+                           / self.config.channel.length)
+        return cost.p1 * (exit_mach - cost.exit_mach_target) ** 2 + penalty
+
+    # -- what the stages call --------------------------------------------------------
+    def section(self, state: np.ndarray, currents: np.ndarray, index: int):
+        """One section: sensor ``index`` (0-based) to sensor ``index + 1``.
+
+        Returns ``(next_state, utility, choked, x_choke)``: next_state (batch, 4) is NaN
+        where the flow choked; the utility U_i includes the exit terms if this is the last
+        section or the flow choked in it; x_choke is measured from the inlet.
+        """
+        sections = self.config.channel.sensors - 1
+        if not 0 <= index < sections:
+            raise ValueError(f"section index must be in 0..{sections - 1}")
+        seg = self.propagate(state, currents)
+        x0 = index * self.config.channel.length / sections
+        x_choke = seg.x_choke + x0
+        utility = seg.end_cost_integral.copy()
+        ends = seg.choked | (index == sections - 1)
+        exit_mach = mach_number(seg.end_state, self.gamma)
+        utility[ends] += self.exit_cost(exit_mach, x_choke)[ends]
+        next_state = np.where(seg.choked[:, None], np.nan, seg.states[:, -1])
+        return next_state, utility, seg.choked, x_choke
+
+    def run(self, inlet: np.ndarray, currents: np.ndarray, profiles: bool = False
+            ) -> PassResult:
+        """Whole passes through the channel.
+
+        Parameters
+        ----------
+        inlet : ndarray, shape (batch, 4)
+            Inlet state w(0).
+        currents : ndarray, shape (batch, groups)
+            j_b of all groups, A/m^2.
+        profiles : bool
+            Also return the state at every group boundary.
+        """
+        ch = self.config.channel
+        seg = self.propagate(inlet, currents)
+        per = ch.groups // (ch.sensors - 1)
+        sensor_states = seg.states[:, ::per]
+        exit_mach = mach_number(seg.end_state, self.gamma)
+        exit_cost = self.exit_cost(exit_mach, seg.x_choke)
+        cost = seg.end_cost_integral + exit_cost
+        boundary_cost = seg.cost_integral[:, ::per]
+        utility = np.diff(boundary_cost, axis=1)
+        # The section where the pass ends takes its partial integral and the exit terms.
+        x_end = np.where(seg.choked, seg.x_choke, ch.length)
+        last = np.minimum((x_end / (ch.length / (ch.sensors - 1))).astype(int), ch.sensors - 2)
+        rows = np.arange(len(last))
+        start = boundary_cost[rows, last]
+        utility[rows, last] = seg.end_cost_integral - start + exit_cost
+        return PassResult(
+            exit_mach=exit_mach, cost=cost, choked=seg.choked, x_choke=seg.x_choke,
+            sensor_states=sensor_states,
+            sensor_mach=mach_number(sensor_states, self.gamma), section_utility=utility,
+            x=np.linspace(0.0, ch.length, ch.groups + 1) if profiles else None,
+            profiles=seg.states if profiles else None)
+
+    def fly(self, altitude_km, mach, currents, profiles: bool = False) -> PassResult:
+        """Passes at flight conditions (km, Mach) with the given currents (batch, groups)."""
+        currents = np.atleast_2d(currents)
+        inlet = self.inlet(altitude_km, mach)
+        if len(inlet) == 1 and len(currents) > 1:
+            inlet = np.repeat(inlet, len(currents), axis=0)
+        return self.run(inlet, currents, profiles)

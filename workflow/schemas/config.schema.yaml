@@ -1,0 +1,92 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: The mhd-repro experiment config (config/config.yaml); spec names and SI units.
+type: object
+definitions:
+  positive: {type: number, exclusiveMinimum: 0}
+  nonnegative: {type: number, minimum: 0}
+  range: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, verification, integrator, validation]
+properties:
+  seed: {type: integer, minimum: 0}
+  channel:
+    type: object
+    required: [length, groups, sensors, area, beam_path, magnetic_field, load_factor, group_beam_area]
+    properties:
+      length: {$ref: "#/definitions/positive"}
+      groups: {type: integer, minimum: 1}
+      sensors: {type: integer, minimum: 2}
+      area: {$ref: "#/definitions/positive"}
+      beam_path: {$ref: "#/definitions/positive"}
+      magnetic_field: {$ref: "#/definitions/nonnegative"}
+      load_factor: {type: number, minimum: 0, maximum: 1}
+      group_beam_area: {$ref: "#/definitions/positive"}
+  gas:
+    type: object
+    required: [gamma, gas_constant]
+    properties:
+      gamma: {type: number, exclusiveMinimum: 1}
+      gas_constant: {$ref: "#/definitions/positive"}
+  plasma:
+    type: object
+    required: [beam_energy, ion_pair_energy, recombination, mobility_density, inlet_electron_density]
+    properties:
+      beam_energy: {$ref: "#/definitions/positive"}
+      ion_pair_energy: {$ref: "#/definitions/positive"}
+      recombination: {$ref: "#/definitions/positive"}
+      mobility_density: {$ref: "#/definitions/positive"}
+      inlet_electron_density: {$ref: "#/definitions/positive"}
+  limits:
+    type: object
+    required: [choke_mach, current_min, current_max]
+    properties:
+      choke_mach: {type: number, exclusiveMinimum: 1}
+      current_min: {$ref: "#/definitions/nonnegative"}
+      current_max: {$ref: "#/definitions/positive"}
+  actual_plant:
+    type: object
+    required: [recombination_factor]
+    properties:
+      recombination_factor: {$ref: "#/definitions/positive"}
+  cost:
+    type: object
+    required: [exit_mach_target, p1, q1, r1, r2]
+    properties:
+      exit_mach_target: {type: number, exclusiveMinimum: 1}
+      p1: {$ref: "#/definitions/nonnegative"}
+      q1: {$ref: "#/definitions/nonnegative"}
+      r1: {$ref: "#/definitions/nonnegative"}
+      r2: {$ref: "#/definitions/nonnegative"}
+  envelope:
+    type: object
+    required: [altitude_km, mach]
+    properties:
+      altitude_km: {$ref: "#/definitions/range"}
+      mach: {$ref: "#/definitions/range"}
+  verification:
+    type: object
+    required: [altitude_km, mach, report_point]
+    properties:
+      altitude_km: {type: array, items: {type: number}, minItems: 1}
+      mach: {type: array, items: {type: number, exclusiveMinimum: 1}, minItems: 1}
+      report_point:
+        type: object
+        required: [altitude_km, mach]
+  integrator:
+    type: object
+    required: [relaxation_fraction, max_step, choke_fraction, choke_min_step, choke_tolerance]
+    properties:
+      relaxation_fraction: {type: number, exclusiveMinimum: 0, maximum: 2}
+      max_step: {$ref: "#/definitions/positive"}
+      choke_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+      choke_min_step: {$ref: "#/definitions/positive"}
+      choke_tolerance: {$ref: "#/definitions/positive"}
+  validation:
+    type: object
+    required: [currents, random_profiles, grid_altitude_km, grid_mach, plot_current, mach_tolerance]
+    properties:
+      currents: {type: array, items: {$ref: "#/definitions/nonnegative"}, minItems: 1}
+      random_profiles: {type: integer, minimum: 0}
+      grid_altitude_km: {type: array, items: {type: number}, minItems: 1}
+      grid_mach: {type: array, items: {type: number, exclusiveMinimum: 1}, minItems: 1}
+      plot_current: {$ref: "#/definitions/nonnegative"}
+      mach_tolerance: {$ref: "#/definitions/positive"}
