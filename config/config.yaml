@@ -48,7 +48,9 @@ verification:                  # Eq. 20
   report_point: {altitude_km: 30.0, mach: 8.0}
 
 integrator:                    # our choice (spec: step from the local relaxation length)
-  relaxation_fraction: 0.5     # h <= this x local n_e relaxation length v / (2 beta max(n_e, n_eq))
+  relaxation_fraction: 1.0     # h <= this x local n_e relaxation length v / (2 beta max(n_e, n_eq)) ...
+  transient_fraction: 0.25     # ... or this x it while n_e is still relaxing after a current jump
+  equilibrium_band: 0.02       # n_e counts as relaxed within this fraction of n_eq
   max_step: 0.01               # m, upper bound on the RK4 step
   choke_fraction: 0.05         # h <= this x (M^2 - M_choke^2) / |d(M^2)/dx| near choking
   choke_min_step: 1.0e-4       # m, smallest step on the way to choking

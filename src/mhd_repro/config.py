@@ -95,7 +95,11 @@ class Cost:
 @dataclass(frozen=True)
 class Integrator:
     relaxation_fraction: float
-    """Step as a fraction of the local n_e relaxation length."""
+    """Step as a fraction of the local n_e relaxation length once n_e is near n_eq."""
+    transient_fraction: float
+    """The same fraction inside the transient that follows a current jump."""
+    equilibrium_band: float
+    """|n_e - n_eq| / n_eq below which n_e counts as relaxed."""
     max_step: float
     """Upper bound on the RK4 step, m."""
     choke_fraction: float

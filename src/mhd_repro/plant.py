@@ -34,12 +34,15 @@ from .atmosphere import inlet_state
 from .config import Config
 from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
 
+# Fast-math without 'nnan'/'ninf': the choke detection relies on seeing NaN and inf.
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
 # Layout of the constants vector the kernels read.
-(_GAMMA, _SIGMA, _B2, _K, _QB, _ION, _Q1, _R1AG2, _MC2, _RELAX, _HMAX, _CHOKE, _HMIN, _TOL,
- _LG) = range(15)
+(_GAMMA, _SIGMA, _B2, _K, _QB, _ION, _Q1, _R1AG2, _MC2, _RELAX, _TRANS, _NEAR, _HMAX, _CHOKE,
+ _HMIN, _TOL, _LG) = range(17)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=_FAST)
 def rhs(rho, v, P, n, j, beta, c):
     """dw/dx and the cost integrand for one pass; returns (drho, dv, dP, dn_e, dJ)."""
     g = c[_GAMMA]
@@ -58,7 +61,7 @@ def rhs(rho, v, P, n, j, beta, c):
     return drho, dv, dP, dn, dJ
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=_FAST)
 def _rk4(y0, y1, y2, y3, y4, k1, j, beta, c, h):
     a = rhs(y0 + 0.5 * h * k1[0], y1 + 0.5 * h * k1[1], y2 + 0.5 * h * k1[2],
             y3 + 0.5 * h * k1[3], j, beta, c)
@@ -73,7 +76,7 @@ def _rk4(y0, y1, y2, y3, y4, k1, j, beta, c, h):
             y4 + s * (k1[4] + 2.0 * a[4] + 2.0 * b[4] + d[4]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=_FAST)
 def _flowing(y, c):
     """True while the step result is finite and above the choking Mach number."""
     if not (math.isfinite(y[0]) and math.isfinite(y[1]) and math.isfinite(y[2])
@@ -82,13 +85,16 @@ def _flowing(y, c):
     return y[0] * y[1] * y[1] / (c[_GAMMA] * y[2]) >= c[_MC2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=_FAST)
 def _step_size(y, k1, j, beta, c):
     n_eq = math.sqrt(c[_QB] * j * c[_ION] / beta)
     lam = 2.0 * beta * max(y[3], n_eq) / y[1]
+    # On the slow manifold (n_e within a few per cent of n_eq) RK4 only needs stability
+    # and the slow drift; inside the transient that opens a group it must resolve it.
+    fraction = c[_RELAX] if abs(y[3] - n_eq) < c[_NEAR] * n_eq else c[_TRANS]
     h = c[_HMAX]
-    if lam * h > c[_RELAX]:
-        h = c[_RELAX] / lam
+    if lam * h > fraction:
+        h = fraction / lam
     mach2 = y[0] * y[1] * y[1] / (c[_GAMMA] * y[2])
     dmach2 = mach2 * (2.0 * k1[1] / y[1] + k1[0] / y[0] - k1[2] / y[2])
     if dmach2 < 0.0:
@@ -97,7 +103,7 @@ def _step_size(y, k1, j, beta, c):
     return h
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
 def _propagate(w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
     """Integrate each pass b from w0[b] over the groups of currents[b].
 
@@ -231,7 +237,7 @@ class Plant:
                                         if kind == "actual" else 1.0)
         self.gamma = config.gas.gamma
         self.group_length = ch.length / ch.groups
-        c = np.zeros(15)
+        c = np.zeros(17)
         c[_GAMMA] = config.gas.gamma
         c[_SIGMA] = ELEMENTARY_CHARGE * pl.mobility_density * AIR_MOLECULE_MASS
         c[_B2] = ch.magnetic_field ** 2
@@ -242,6 +248,8 @@ class Plant:
         c[_R1AG2] = config.cost.r1 * ch.group_beam_area ** 2
         c[_MC2] = config.limits.choke_mach ** 2
         c[_RELAX] = it.relaxation_fraction
+        c[_TRANS] = it.transient_fraction
+        c[_NEAR] = it.equilibrium_band
         c[_HMAX] = it.max_step
         c[_CHOKE] = it.choke_fraction
         c[_HMIN] = it.choke_min_step

@@ -73,9 +73,11 @@ properties:
         required: [altitude_km, mach]
   integrator:
     type: object
-    required: [relaxation_fraction, max_step, choke_fraction, choke_min_step, choke_tolerance]
+    required: [relaxation_fraction, transient_fraction, equilibrium_band, max_step, choke_fraction, choke_min_step, choke_tolerance]
     properties:
-      relaxation_fraction: {type: number, exclusiveMinimum: 0, maximum: 2}
+      relaxation_fraction: {type: number, exclusiveMinimum: 0, maximum: 2.5}
+      transient_fraction: {type: number, exclusiveMinimum: 0, maximum: 2.5}
+      equilibrium_band: {type: number, exclusiveMinimum: 0, maximum: 1}
       max_step: {$ref: "#/definitions/positive"}
       choke_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
       choke_min_step: {$ref: "#/definitions/positive"}
