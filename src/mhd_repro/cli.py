@@ -1,0 +1,97 @@
+"""The ``mhd-repro`` command line: one sub-command per stage, dispatched lazily.
+
+Each stage module defines ``add_arguments(parser)`` and ``run(args) -> int``. Only the
+module of the chosen sub-command is imported, so ``mhd-repro simulate`` never pays for
+torch, and ``mhd-repro --help`` lists every stage even while one is still being written.
+Expected failures (bad input, bad config, missing files) end as one line
+``mhd-repro: error: <message>`` on stderr with exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+from types import ModuleType
+
+from .config import ConfigError
+
+PROG = "mhd-repro"
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("mhd_repro.simulate", "one pass through the channel at a flight condition"),
+    "validate": ("mhd_repro.validation",
+                 "plant validation: the batched plant against the solve_ivp reference"),
+    "bench": ("mhd_repro.bench", "time the batched plant (passes per second)"),
+    "optimum": ("mhd_repro.optimum", "direct optimum of the 100 beam currents"),
+}
+"""Sub-command -> (module, one-line help)."""
+
+EXPECTED_ERRORS = (ValueError, ConfigError, FileNotFoundError, OSError)
+
+
+class UsageError(Exception):
+    """A command-line problem, reported as one line."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line instead of usage + message."""
+
+    def error(self, message: str):
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _stage(command: str) -> ModuleType:
+    module = COMMANDS[command][0]
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        if err.name != module:      # the stage exists but one of its imports is missing
+            raise
+        raise UsageError(f"sub-command '{command}' is not available yet "
+                         f"(module {module} does not exist)") from None
+
+
+def build_parser(command: str | None = None) -> ArgumentParser:
+    """The parser; only ``command``'s module is imported to add its own arguments."""
+    parser = ArgumentParser(prog=PROG, description="Reproduction of policy-iteration Q-learning "
+                            "of the e-beam ionization profile of an MHD generator.")
+    from . import __version__
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (_, help_text) in COMMANDS.items():
+        # 'resolve' lets a stage redefine --config with its own help text.
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           conflict_handler="resolve")
+        p.add_argument("--config", type=Path, default=None, metavar="PATH",
+                       help="experiment config (default: config/config.yaml of the repo)")
+        if name == command:
+            _stage(name).add_arguments(p)
+    return parser
+
+
+def _warn_if_not_editable() -> None:
+    # The workflow tracks src/ as code inputs; a non-editable install would run a stale copy.
+    import mhd_repro
+    if Path(mhd_repro.__file__).resolve().parent.parent.name != "src":
+        print(f"{PROG}: warning: mhd_repro is imported from {Path(mhd_repro.__file__).parent}, "
+              "not from a src/ checkout; install with 'pip install -e .'", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    try:
+        parser = build_parser(command if command in COMMANDS else None)
+        args = parser.parse_args(argv)
+        _warn_if_not_editable()
+        return int(_stage(args.command).run(args) or 0)
+    except UsageError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    except EXPECTED_ERRORS as err:
+        message = " ".join(str(err).split()) or type(err).__name__
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
