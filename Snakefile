@@ -1,0 +1,27 @@
+# mhd-repro: the DAG of the reproduction, stage by stage (plant <- off-line design <-
+# on-line learning <- figures). Run `snakemake -c2 all`; the package must be installed
+# editable (`pip install -e .`), because the rules run `python -m mhd_repro` and track
+# src/ as code inputs.
+from snakemake.utils import min_version, validate
+
+min_version("9.20")
+
+configfile: "config/config.yaml"
+
+
+validate(config, "workflow/schemas/config.schema.yaml")
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/plant.smk"
+
+
+# Cheap rules run on the submit host under a cluster profile; figure rules join later.
+localrules:
+    all,
+
+
+rule all:
+    input:
+        rules.plant_validation.output.metrics,
+        rules.plant_validation.output.figure,

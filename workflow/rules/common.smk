@@ -1,0 +1,42 @@
+# Helpers shared by the rules files.
+from pathlib import Path
+
+import yaml
+
+try:
+    from mhd_repro.config import from_mapping
+except ImportError as err:
+    raise ImportError(f"{err}: install the package first, pip install -e .") from None
+
+# The schema (Snakefile) checks each value; the package adds the checks across keys,
+# e.g. the groups must divide into the sections.
+from_mapping(config)
+
+
+# The stages read the config file themselves (`--config`), so the config Snakemake sees
+# must be exactly that file: `--configfile other.yaml` works, `--config key=value` would
+# silently not reach the stages and is refused.
+CONFIG_FILE = (workflow.overwrite_configfiles or ["config/config.yaml"])[-1]
+if yaml.safe_load(Path(CONFIG_FILE).read_text()) != config:
+    raise ValueError(
+        f"the stages read {CONFIG_FILE}: put changes in a config file and pass it with "
+        "--configfile, not with --config key=value"
+    )
+
+
+def code(*modules):
+    """Source files of mhd_repro modules (e.g. "plant", "online.common"), as code inputs.
+
+    Snakemake tracks only a rule's command text; listing the modules a step runs makes
+    an edit of the plant rerun the plant's descendants and nothing else.
+    """
+    return [f"src/mhd_repro/{m.replace('.', '/')}.py" for m in modules]
+
+
+def sections(*names):
+    """Config sections as a params mapping: a changed value there reruns the rule."""
+    return {name: lookup(dpath=name, within=config) for name in names}
+
+
+# The config sections every plant computation depends on.
+PLANT_SECTIONS = ("channel", "gas", "plasma", "limits", "actual_plant", "cost", "integrator")

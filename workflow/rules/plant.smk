@@ -1,0 +1,22 @@
+# Stage 1: the plant. The batched RK4 plant against the solve_ivp reference over the
+# flight envelope (spec: exit Mach within 1e-4).
+
+
+rule plant_validation:
+    message:
+        "Plant validation: batched RK4 plant vs. solve_ivp reference over the envelope"
+    input:
+        code=code("plant", "reference", "atmosphere", "config", "validation", "constants"),
+    output:
+        metrics="results/plant/validation.json",
+        figure="figures/plant_validation.png",
+    params:
+        config_file=CONFIG_FILE,
+        values=sections(*PLANT_SECTIONS, "validation"),
+    log:
+        "logs/plant/validation.log",
+    benchmark:
+        "benchmarks/plant/validation.tsv"
+    shell:
+        "python -m mhd_repro validate --config {params.config_file} "
+        "--json-out {output.metrics} --figure {output.figure} > {log} 2>&1"
