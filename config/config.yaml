@@ -63,3 +63,17 @@ validation:                    # the plant validation stage
   grid_mach: [7.2, 8.0, 8.8]
   plot_current: 11.0           # A/m^2, the "sensible current" of the profile figure
   mach_tolerance: 1.0e-4       # spec: exit Mach within 1e-4 of the solve_ivp reference
+
+offline:                       # spec section 5: predictive control + DP on the nominal model
+  states_per_sensor: 3000      # inlet samples over the envelope, propagated to each sensor
+  perturbation: 0.3            # upstream alpha x exp(0.3 N(0,1)) so controllers see states off their path
+  predictor_spread: 0.5        # first-round predictor data: baseline log alpha + 0.5 N(0,1)
+  design_rounds: 2             # per controller: fit predictor, design; resample around the design, refit
+  design_sweeps: 2             # backward sweeps i = 4..1; later sweeps fly the designed controllers
+  fit_iterations: 400          # L-BFGS iterations of each regression (predictors, V*, Q)
+  design_iterations: 150       # L-BFGS iterations of each controller design
+  held_out: 0.2                # fraction of samples held out to report fit errors
+  baseline_currents: [1.0, 150.0, 60]   # uniform-current scan (min, max, count; log-spaced), A/m^2
+  q_samples_per_sensor: 4000   # Eq. 7 samples for the Q-network initialisation
+
+exploration: 0.2               # Eqs. 8-9: alpha x (1 + eps), eps uniform in [-0.2, 0.2]

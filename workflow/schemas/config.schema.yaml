@@ -5,7 +5,7 @@ definitions:
   positive: {type: number, exclusiveMinimum: 0}
   nonnegative: {type: number, minimum: 0}
   range: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
-required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, verification, integrator, validation]
+required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, verification, integrator, validation, offline, exploration]
 properties:
   seed: {type: integer, minimum: 0}
   channel:
@@ -92,3 +92,22 @@ properties:
       grid_mach: {type: array, items: {type: number, exclusiveMinimum: 1}, minItems: 1}
       plot_current: {$ref: "#/definitions/nonnegative"}
       mach_tolerance: {$ref: "#/definitions/positive"}
+  offline:
+    type: object
+    required: [states_per_sensor, perturbation, predictor_spread, design_rounds, design_sweeps, fit_iterations, design_iterations, held_out, baseline_currents, q_samples_per_sensor]
+    properties:
+      states_per_sensor: {type: integer, minimum: 10}
+      perturbation: {$ref: "#/definitions/nonnegative"}
+      predictor_spread: {$ref: "#/definitions/positive"}
+      design_rounds: {type: integer, minimum: 1}
+      design_sweeps: {type: integer, minimum: 1}
+      fit_iterations: {type: integer, minimum: 1}
+      design_iterations: {type: integer, minimum: 1}
+      held_out: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      baseline_currents:
+        type: array
+        prefixItems: [{$ref: "#/definitions/positive"}, {$ref: "#/definitions/positive"}, {type: integer, minimum: 2}]
+        minItems: 3
+        maxItems: 3
+      q_samples_per_sensor: {type: integer, minimum: 10}
+  exploration: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}

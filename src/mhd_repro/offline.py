@@ -1,0 +1,350 @@
+"""Off-line design on the nominal model (the paper's Ref. 10; spec section 5).
+
+Mixed predictive control and dynamic programming, backwards over the sensors:
+
+    for each sweep:
+        sample states at every sensor: inlet states over the envelope flown through the
+            upstream sections, with alpha perturbed by exp(0.3 N(0,1)) so that each
+            controller sees states off its own path
+        for i = 4, 3, 2, 1:
+            fit section predictor i: (w_i, log alpha_i) -> (w_{i+1}, U_i) on nominal passes
+            design controller i: minimise U_i + V*(i+1)(w_{i+1}), both predicted
+            (resample around the design and refit, ``design_rounds`` times)
+            fit V*(i) to the cost the designed controllers i..4 achieve from sensor i
+                on the nominal plant
+    V*(5) is the exit cost p1 (M_5 - M_e)^2.
+
+The first sweep flies a baseline (the best uniform current for each flight condition);
+later sweeps fly the designed controllers. Outputs: the networks (``design.pt``) and
+``design_metrics.json`` with the design's exit Mach and cost at the 9 points of Eq. 20 on
+the nominal model and on the actual plant (the paper's "before").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .closed_loop import policy_log_alpha, rollout, section_currents
+from .config import Config, load_config
+from .fitting import minimise, split
+from .networks import DTYPE, Controller, SectionPredictor, ValueNetwork, gaussian_basis
+from .plant import Plant, mach_number
+
+
+TRUST_WEIGHT = 100.0
+"""Weight of the trust-region penalty, per (log alpha)^2 outside the region."""
+
+
+def log(message: str) -> None:
+    """Progress line on stderr (the workflow's log)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+# --- pieces -----------------------------------------------------------------------------
+def sample_inlets(config: Config, rng: np.random.Generator, n: int):
+    """n flight conditions uniform over the envelope: (altitude km (n,), Mach (n,))."""
+    env = config.raw["envelope"]
+    return rng.uniform(*env["altitude_km"], n), rng.uniform(*env["mach"], n)
+
+
+def uniform_log_alpha(groups: int = 25) -> np.ndarray:
+    """(N,) log alpha whose Gaussian-basis profile best fits a uniform unit current."""
+    basis = gaussian_basis(groups).numpy()
+    alpha, *_ = np.linalg.lstsq(basis, np.ones(groups), rcond=None)
+    return np.log(np.clip(alpha, 1e-3, None))
+
+
+def best_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray,
+                         scan: tuple[float, float, int]) -> np.ndarray:
+    """(n,) the uniform current, A/m^2, of least cost J at each flight condition.
+
+    A log-spaced scan refined by a parabola through the best three points (in log j).
+    """
+    currents = np.geomspace(scan[0], scan[1], int(scan[2]))
+    n, m = len(altitude_km), len(currents)
+    inlet = np.repeat(plant.inlet(altitude_km, mach), m, axis=0)
+    profile = np.repeat(np.tile(currents, n)[:, None], plant.config.channel.groups, axis=1)
+    cost = plant.run(inlet, profile).cost.reshape(n, m)
+    k = np.clip(np.argmin(cost, axis=1), 1, m - 2)
+    rows = np.arange(n)
+    c0, c1, c2 = cost[rows, k - 1], cost[rows, k], cost[rows, k + 1]
+    step = np.log(currents[1] / currents[0])
+    denom = c0 - 2 * c1 + c2
+    shift = np.where(denom > 0, 0.5 * (c0 - c2) / np.where(denom > 0, denom, 1.0), 0.0)
+    return currents[k] * np.exp(np.clip(shift, -1, 1) * step)
+
+
+def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
+    """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4)."""
+    mach = w[:, 1] / torch.sqrt(config.gas.gamma * w[:, 2] / w[:, 0])
+    return config.cost.p1 * (mach - config.cost.exit_mach_target) ** 2
+
+
+def section_integral(plant: Plant, index: int, w_next: np.ndarray, utility: np.ndarray
+                     ) -> np.ndarray:
+    """U_i without the exit terms (which V*(5) carries), for non-choked passes."""
+    if index < plant.config.channel.sensors - 2:
+        return utility
+    return utility - plant.exit_cost(mach_number(w_next, plant.gamma), np.full(len(w_next), np.nan))
+
+
+def fly_fixed(plant: Plant, inlet: np.ndarray, log_alpha: np.ndarray) -> np.ndarray:
+    """States (n, sensors, 4) of passes flown with given log alpha (n, sections, N)."""
+    basis = gaussian_basis(plant.config.groups_per_section).numpy()
+    sections = log_alpha.shape[1]
+    states = np.full((len(inlet), sections + 1, 4), np.nan)
+    states[:, 0] = inlet
+    for i in range(sections):
+        rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
+        currents = np.minimum(np.exp(log_alpha[rows, i]) @ basis.T,
+                              plant.config.limits.current_max)
+        states[rows, i + 1] = plant.section(states[rows, i], currents, i)[0]
+    return states
+
+
+def t(x: np.ndarray) -> torch.Tensor:
+    return torch.as_tensor(np.ascontiguousarray(x), dtype=DTYPE)
+
+
+# --- the design -------------------------------------------------------------------------
+@dataclass
+class Design:
+    controllers: list[Controller]
+    values: list[ValueNetwork]
+    predictors: list[SectionPredictor]
+    metrics: dict
+
+
+def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, generator,
+                  refit_statistics: bool) -> dict:
+    """Fit predictor i on samples; returns held-out errors against a mean-increment baseline."""
+    from .networks import state_features
+    w, z, w_next, u = t(w), t(z), t(w_next), t(u)
+    inc = state_features(w_next) - state_features(w)
+    if refit_statistics:
+        predictor.features.fit(state_features(w))
+        predictor.controls.fit(z)
+        predictor.increment.fit(inc)
+        predictor.utility.fit(u[:, None])
+    target = torch.cat([predictor.increment(inc), predictor.utility(u[:, None])], 1)
+    train, held = split(len(w), settings["held_out"], generator)
+    minimise(lambda: ((predictor.standardised(w[train], z[train]) - target[train]) ** 2).mean(),
+             predictor.net.parameters(), settings["fit_iterations"])
+    with torch.no_grad():
+        err = predictor.standardised(w[held], z[held]) - target[held]
+        trivial = target[held] - target[train].mean(0)
+        w_hat, _ = predictor(w[held], z[held])
+        mach_err = (mach_number(w_hat.numpy(), 1.4) - mach_number(w_next[held].numpy(), 1.4))
+    return {"held_out_rms": err.pow(2).mean(0).sqrt().tolist(),
+            "trivial_rms": trivial.pow(2).mean(0).sqrt().tolist(),
+            "next_mach_rms": float(np.sqrt(np.mean(mach_err ** 2))),
+            "samples": int(len(w))}
+
+
+def design_controller(controller: Controller, predictor: SectionPredictor, value_next, w,
+                      centre, radius: float, iterations: int) -> float:
+    """Minimise the predicted U_i + V*(i+1)(w_{i+1}) over controller i's weights.
+
+    A trust region keeps log alpha within ``radius`` of the centre the predictor's data
+    were drawn around: left free, L-BFGS walked to log alpha of +-200, where the
+    predictor promised costs the plant does not have. Each design round recentres it.
+    Returns the predicted objective (without the trust-region term).
+    """
+    w, centre = t(w), t(centre)
+
+    def predicted():
+        z = controller.log_alpha(w)
+        w_next, u = predictor(w, z)
+        return (u + value_next(w_next)).mean(), z
+
+    def objective():
+        value, z = predicted()
+        outside = torch.relu((z - centre).abs() - radius)
+        return value + TRUST_WEIGHT * outside.pow(2).sum(1).mean()
+
+    minimise(objective, controller.net.parameters(), iterations)
+    with torch.no_grad():
+        return float(predicted()[0])
+
+
+def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
+    """Fit V*(i) to achieved costs-to-go; returns the held-out RMS in cost units."""
+    from .networks import state_features
+    w, cost = t(w), t(cost)
+    value.features.fit(state_features(w))
+    value.target.fit(cost[:, None])
+    target = value.target(cost[:, None])[:, 0]
+    train, held = split(len(w), settings["held_out"], generator)
+    minimise(lambda: ((value.standardised(w[train]) - target[train]) ** 2).mean(),
+             value.net.parameters(), settings["fit_iterations"])
+    with torch.no_grad():
+        return float((value(w[held]) - cost[held]).pow(2).mean().sqrt())
+
+
+def run_design(config: Config) -> Design:
+    """The whole off-line design; deterministic under ``config.seed``."""
+    settings = config.raw["offline"]
+    rng = np.random.default_rng(config.seed)
+    gen = torch.Generator().manual_seed(config.seed)
+    plant = Plant(config, "nominal")
+    sections = config.channel.sensors - 1
+    per = config.groups_per_section
+    cmax = config.limits.current_max
+    n = settings["states_per_sensor"]
+    sigma = settings["perturbation"]
+
+    altitude, mach = sample_inlets(config, rng, n)
+    inlet = plant.inlet(altitude, mach)
+    base = np.log(best_uniform_current(plant, altitude, mach, settings["baseline_currents"]))
+    baseline = np.broadcast_to(base[:, None, None] + uniform_log_alpha(per)[None, None, :],
+                               (n, sections, len(uniform_log_alpha(per)))).copy()
+    log(f"offline: baseline uniform currents {np.exp(base).min():.1f}-{np.exp(base).max():.1f} A/m^2")
+
+    controllers = [Controller(gen, groups=per, current_max=cmax) for _ in range(sections)]
+    predictors = [SectionPredictor(gen) for _ in range(sections)]
+    values = [ValueNetwork(gen) for _ in range(sections)]
+    metrics: dict = {"sweeps": []}
+    value_exit = lambda w: exit_cost_torch(config, w)  # noqa: E731  (V*(5))
+
+    for sweep in range(settings["design_sweeps"]):
+        offsets = sigma * rng.standard_normal(baseline.shape)
+        if sweep == 0:
+            states = fly_fixed(plant, inlet, baseline + offsets)
+        else:
+            states = rollout(plant, controllers, inlet, 0, offsets).states
+        sweep_metrics = []
+        for i in reversed(range(sections)):
+            t0 = time.time()
+            rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
+            w = states[rows, i]
+            value_next = values[i + 1] if i + 1 < sections else value_exit
+            if sweep == 0:
+                centre = baseline[rows, i]
+                controller = controllers[i]
+                from .networks import state_features
+                controller.features.fit(state_features(t(w)))
+                minimise(lambda: ((controller.log_alpha(t(w)) - t(centre)) ** 2).mean(),
+                         controller.net.parameters(), settings["fit_iterations"])
+                spread = settings["predictor_spread"]
+            else:
+                centre = policy_log_alpha(controllers[i], w)
+                spread = sigma
+            data = None
+            for rnd in range(settings["design_rounds"]):
+                z = centre + spread * rng.standard_normal(centre.shape)
+                w_next, u, choked, _ = plant.section(w, section_currents(controllers[i], z), i)
+                keep = ~choked
+                new = (w[keep], z[keep], w_next[keep],
+                       section_integral(plant, i, w_next[keep], u[keep]))
+                data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
+                fit = fit_predictor(predictors[i], *data, settings, gen,
+                                    refit_statistics=(sweep == 0 and rnd == 0))
+                predicted = design_controller(controllers[i], predictors[i], value_next, w,
+                                              centre, spread, settings["design_iterations"])
+                centre = policy_log_alpha(controllers[i], w)
+                spread = sigma
+            # The design judged on the nominal plant itself, not on its predictor.
+            z = policy_log_alpha(controllers[i], w)
+            w_next, u, choked, _ = plant.section(w, section_currents(controllers[i], z), i)
+            ok = ~choked
+            with torch.no_grad():
+                v_next = value_next(t(w_next[ok])).numpy()
+            actual = float(np.mean(section_integral(plant, i, w_next[ok], u[ok]) + v_next))
+            ctg = rollout(plant, controllers, w, i).cost
+            value_rms = fit_value(values[i], w, ctg, settings, gen)
+            entry = {"sensor": i + 1, "predictor": fit, "predicted_objective": predicted,
+                     "plant_objective": actual, "choked_fraction": float(choked.mean()),
+                     "value_held_out_rms": value_rms, "states": int(len(rows)),
+                     "seconds": round(time.time() - t0, 2)}
+            sweep_metrics.append(entry)
+            log(f"offline: sweep {sweep + 1} sensor {i + 1}: predicted {predicted:.3f}, "
+                f"plant {actual:.3f}, next-Mach rms {fit['next_mach_rms']:.4f}, "
+                f"V* rms {value_rms:.3f} ({entry['seconds']} s)")
+        metrics["sweeps"].append(sweep_metrics)
+    return Design(controllers, values, predictors, metrics)
+
+
+def verification_points(config: Config):
+    """The 9 points of Eq. 20: (altitude km (9,), Mach (9,))."""
+    v = config.raw["verification"]
+    alt, mach = np.meshgrid(v["altitude_km"], v["mach"], indexing="ij")
+    return alt.ravel(), mach.ravel()
+
+
+def evaluate(config: Config, controllers: list[Controller]) -> dict:
+    """Exit Mach and cost of the controllers at the 9 points, nominal and actual plant."""
+    alt, mach = verification_points(config)
+    out = {"altitude_km": alt.tolist(), "mach": mach.tolist()}
+    for kind in Plant.KINDS:
+        plant = Plant(config, kind)
+        r = rollout(plant, controllers, plant.inlet(alt, mach))
+        exit_mach = np.where(r.choked, config.limits.choke_mach,
+                             mach_number(r.states[:, -1], plant.gamma))
+        out[kind] = {"exit_mach": exit_mach.tolist(), "cost": r.cost.tolist(),
+                     "choked": r.choked.tolist(), "mean_cost": float(np.mean(r.cost)),
+                     "currents": r.currents.tolist()}
+    return out
+
+
+# --- saving -----------------------------------------------------------------------------
+def save_design(design: Design, path: Path) -> None:
+    torch.save({"controllers": [c.state_dict() for c in design.controllers],
+                "values": [v.state_dict() for v in design.values],
+                "predictors": [p.state_dict() for p in design.predictors]}, path)
+
+
+def load_design(config: Config, path: Path):
+    """(controllers, values, predictors) from ``design.pt``."""
+    state = torch.load(path, weights_only=True)
+    gen = torch.Generator().manual_seed(0)
+    per, cmax = config.groups_per_section, config.limits.current_max
+    nets = {"controllers": lambda: Controller(gen, groups=per, current_max=cmax),
+            "values": lambda: ValueNetwork(gen), "predictors": lambda: SectionPredictor(gen)}
+    out = []
+    for key, make in nets.items():
+        mods = []
+        for sd in state[key]:
+            m = make()
+            m.load_state_dict(sd)
+            mods.append(m)
+        out.append(mods)
+    return tuple(out)
+
+
+# --- CLI --------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"),
+                        help="where design.pt and design_metrics.json go")
+
+
+def run(args) -> int:
+    config = load_config(args.config)
+    torch.set_num_threads(1)
+    t0 = time.time()
+    design = run_design(config)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    save_design(design, args.out_dir / "design.pt")
+    metrics = {"design": design.metrics, "points": evaluate(config, design.controllers)}
+    rp = config.raw["verification"]["report_point"]
+    pts = metrics["points"]
+    k = [i for i, (a, m) in enumerate(zip(pts["altitude_km"], pts["mach"]))
+         if a == rp["altitude_km"] and m == rp["mach"]][0]
+    metrics["report_point"] = {"altitude_km": rp["altitude_km"], "mach": rp["mach"],
+                               "exit_mach_nominal": pts["nominal"]["exit_mach"][k],
+                               "exit_mach_actual": pts["actual"]["exit_mach"][k]}
+    metrics["seconds"] = round(time.time() - t0, 1)
+    (args.out_dir / "design_metrics.json").write_text(json.dumps(metrics, indent=2))
+    log(f"offline: design at ({rp['altitude_km']} km, M {rp['mach']}): exit Mach "
+        f"{metrics['report_point']['exit_mach_nominal']:.3f} nominal, "
+        f"{metrics['report_point']['exit_mach_actual']:.3f} actual; 9-point mean cost "
+        f"{pts['nominal']['mean_cost']:.3f} nominal, {pts['actual']['mean_cost']:.3f} actual "
+        f"({metrics['seconds']} s)")
+    return 0

@@ -1,0 +1,115 @@
+"""Q-network initialisation from the off-line design (Eq. 7; spec section 5).
+
+For each sensor i, Q*(w_i, alpha_i) = U_i(w_i, alpha_i) + V*(i+1)(w_{i+1}) on the nominal
+model, with V*(5) the exit cost (which the plant books into U_4, as the on-line Monte
+Carlo targets do). Samples: states at sensor i flown by the designed controllers with
+upstream alpha perturbed by exp(0.3 N(0,1)), and alpha_i = policy x (1 + eps), eps uniform
+in the exploration range, the controls the on-line phase will try.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .closed_loop import policy_log_alpha, rollout, section_currents
+from .config import Config, load_config
+from .fitting import minimise, split
+from .networks import QNetwork, state_features
+from .offline import load_design, log, sample_inlets, t
+from .plant import Plant
+
+
+def q_samples(config: Config, controllers, values, rng: np.random.Generator, index: int,
+              n: int):
+    """Samples of Eq. 7 at sensor ``index`` (0-based): (w (m, 4), log alpha (m, N), Q (m,))."""
+    plant = Plant(config, "nominal")
+    sections = len(controllers)
+    sigma = config.raw["offline"]["perturbation"]
+    eps = config.raw["exploration"]
+    altitude, mach = sample_inlets(config, rng, n)
+    offsets = sigma * rng.standard_normal((n, sections, controllers[0].basis.shape[1]))
+    w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets).states[:, index]
+    w = w[np.all(np.isfinite(w), axis=1)]
+    z = policy_log_alpha(controllers[index], w)
+    z = z + np.log1p(rng.uniform(-eps, eps, z.shape))              # Eqs. 8-9
+    w_next, utility, choked, _ = plant.section(w, section_currents(controllers[index], z), index)
+    q = utility.copy()
+    if index + 1 < sections:
+        with torch.no_grad():
+            v_next = values[index + 1](t(np.where(choked[:, None], w, w_next))).numpy()
+        q += np.where(choked, 0.0, v_next)
+    return w, z, q
+
+
+def fit_q_network(q_net: QNetwork, w, z, q, iterations: int, held_out: float,
+                  generator: torch.Generator) -> dict:
+    """Fit Q network i on samples of Eq. 7; returns held-out errors in cost units."""
+    w, z, q = t(w), t(z), t(q)
+    q_net.features.fit(state_features(w))
+    q_net.controls.fit(z)
+    q_net.target.fit(q[:, None])
+    target = q_net.target(q[:, None])[:, 0]
+    train, held = split(len(w), held_out, generator)
+    minimise(lambda: ((q_net.standardised(w[train], z[train]) - target[train]) ** 2).mean(),
+             q_net.net.parameters(), iterations)
+    with torch.no_grad():
+        err = q_net(w[held], z[held]) - q[held]
+    return {"held_out_rms": float(err.pow(2).mean().sqrt()),
+            "target_std": float(q.std()), "samples": int(len(w))}
+
+
+def initialise_q_networks(config: Config, design_path: Path):
+    """(q_networks, metrics) from the design; deterministic under ``config.seed``."""
+    controllers, values, _ = load_design(config, design_path)
+    settings = config.raw["offline"]
+    rng = np.random.default_rng([config.seed, 7])
+    gen = torch.Generator().manual_seed(config.seed + 7)
+    q_networks, metrics = [], []
+    for i in range(len(controllers)):
+        w, z, q = q_samples(config, controllers, values, rng, i, settings["q_samples_per_sensor"])
+        q_net = QNetwork(gen)
+        fit = fit_q_network(q_net, w, z, q, settings["fit_iterations"], settings["held_out"], gen)
+        fit["sensor"] = i + 1
+        log(f"qinit: sensor {i + 1}: Q held-out rms {fit['held_out_rms']:.4f} "
+            f"(target std {fit['target_std']:.3f}, {fit['samples']} samples)")
+        q_networks.append(q_net)
+        metrics.append(fit)
+    return q_networks, metrics
+
+
+def save_q_networks(q_networks, path: Path) -> None:
+    torch.save([q.state_dict() for q in q_networks], path)
+
+
+def load_q_networks(path: Path) -> list[QNetwork]:
+    gen = torch.Generator().manual_seed(0)
+    out = []
+    for sd in torch.load(path, weights_only=True):
+        q = QNetwork(gen)
+        q.load_state_dict(sd)
+        out.append(q)
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
+    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"))
+
+
+def run(args) -> int:
+    config = load_config(args.config)
+    torch.set_num_threads(1)
+    t0 = time.time()
+    q_networks, metrics = initialise_q_networks(config, args.design)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    save_q_networks(q_networks, args.out_dir / "q_networks.pt")
+    out = {"sensors": metrics, "seconds": round(time.time() - t0, 1)}
+    (args.out_dir / "qinit_metrics.json").write_text(json.dumps(out, indent=2))
+    log(f"qinit: done ({out['seconds']} s)")
+    return 0
