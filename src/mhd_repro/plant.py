@@ -306,6 +306,13 @@ class Plant:
                            / self.config.channel.length)
         return cost.p1 * (exit_mach - cost.exit_mach_target) ** 2 + penalty
 
+    @staticmethod
+    def _check_groups(currents, groups: int) -> None:
+        # propagate() takes any number of groups; a whole pass or a section may not.
+        if np.atleast_2d(currents).shape[-1] != groups:
+            raise ValueError(f"currents must have {groups} groups per pass, "
+                             f"got shape {np.shape(currents)}")
+
     # -- what the stages call --------------------------------------------------------
     def section(self, state: np.ndarray, currents: np.ndarray, index: int):
         """One section: sensor ``index`` (0-based) to sensor ``index + 1``.
@@ -317,6 +324,7 @@ class Plant:
         sections = self.config.channel.sensors - 1
         if not 0 <= index < sections:
             raise ValueError(f"section index must be in 0..{sections - 1}")
+        self._check_groups(currents, self.config.groups_per_section)
         seg = self.propagate(state, currents)
         x0 = index * self.config.channel.length / sections
         x_choke = seg.x_choke + x0
@@ -341,6 +349,7 @@ class Plant:
             Also return the state at every group boundary.
         """
         ch = self.config.channel
+        self._check_groups(currents, ch.groups)
         seg = self.propagate(inlet, currents)
         per = ch.groups // (ch.sensors - 1)
         sensor_states = seg.states[:, ::per]
