@@ -1,0 +1,171 @@
+"""Benchmark of the batched plant against the solve_ivp reference, in one process.
+
+Passes are random flight conditions in the envelope with smooth, controller-like current
+profiles (per section, 5 Gaussian bumps with log-uniform heights, as the controllers'
+fixed Gaussian layer makes them; spec section 4), so the timing sees the step control
+that learning sees. Goals (the lead's): one pass <= 2 ms, >= 20,000 passes/s at batch
+10,000. Not a test: the numbers depend on the machine and on its load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numba
+import numpy as np
+
+from .config import Config, load_config
+from .plant import Plant
+from .reference import reference_pass
+
+BATCHES = (1, 100, 10_000)
+REFERENCE_PASSES = 5
+"""solve_ivp takes ~0.03-0.5 s a pass: a handful gives its rate."""
+LATENCY_REPEATS = 200
+"""Single passes timed for the latency (the median is reported)."""
+GOAL_LATENCY_MS = 2.0
+GOAL_PASSES_PER_S = 20_000.0
+GOAL_BATCH = 10_000
+
+BUMP_CENTRES = (0.0, 6.0, 12.0, 18.0, 24.0)
+"""Group index of each Gaussian bump within a section (spec section 4)."""
+BUMP_WIDTH = 6.0
+BUMP_HEIGHTS = (1.0, 40.0)
+"""A/m^2: log-uniform bump heights; overlapping bumps add up ~1.8x, so the currents span
+about 2-70 A/m^2, the span of the designed controllers over the envelope (spec section 4)."""
+
+
+def smooth_currents(rng: np.random.Generator, n: int, config: Config) -> np.ndarray:
+    """(n, groups) currents, A/m^2: per section sum_j alpha_j exp(-((k - c_j)/6)^2)."""
+    per = config.groups_per_section
+    sections = config.channel.sensors - 1
+    k = np.arange(per)[:, None]
+    phi = np.exp(-((k - np.array(BUMP_CENTRES)[None, :]) / BUMP_WIDTH) ** 2)   # (per, 5)
+    low, high = np.log(BUMP_HEIGHTS[0]), np.log(BUMP_HEIGHTS[1])
+    alpha = np.exp(rng.uniform(low, high, size=(n, sections, len(BUMP_CENTRES))))
+    return np.einsum("nsj,kj->nsk", alpha, phi).reshape(n, sections * per)
+
+
+def flight_conditions(rng: np.random.Generator, n: int, config: Config
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) altitudes (km) and flight Mach numbers drawn uniformly over the envelope."""
+    env = config.raw["envelope"]
+    return rng.uniform(*env["altitude_km"], size=n), rng.uniform(*env["mach"], size=n)
+
+
+def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE_PASSES,
+              latency_repeats: int = LATENCY_REPEATS, kind: str = "nominal") -> dict:
+    """Time the plant at each batch size and the reference on a few passes.
+
+    Returns a dict of plain numbers (see ``run`` for the keys).
+    """
+    rng = np.random.default_rng(config.seed)
+    plant = Plant(config, kind)
+    n = max(max(batches), reference_passes, 1)
+    altitude, mach = flight_conditions(rng, n, config)
+    inlet = plant.inlet(altitude, mach)
+    currents = smooth_currents(rng, n, config)
+    plant.run(inlet[:2], currents[:2])          # numba: load or compile before timing
+
+    latency = []
+    for i in range(latency_repeats):
+        b = i % n
+        start = time.perf_counter()
+        plant.run(inlet[b:b + 1], currents[b:b + 1])
+        latency.append(time.perf_counter() - start)
+    single_pass_ms = float(np.median(latency) * 1e3) if latency else float("nan")
+
+    plant_rows = []
+    for batch in batches:
+        repeats = 3 if batch <= 1000 else 2     # best of a few: the machine is shared
+        best = float("inf")
+        for _ in range(repeats):
+            start = time.perf_counter()
+            plant.run(inlet[:batch], currents[:batch])
+            best = min(best, time.perf_counter() - start)
+        plant_rows.append({"batch": int(batch), "seconds": best, "passes_per_s": batch / best})
+
+    ref_mach = []
+    start = time.perf_counter()
+    for b in range(reference_passes):
+        ref_mach.append(reference_pass(plant, inlet[b], currents[b]).exit_mach[0])
+    ref_seconds = time.perf_counter() - start
+    ref_rate = reference_passes / ref_seconds if reference_passes else float("nan")
+    mach_err = (np.abs(plant.run(inlet[:reference_passes], currents[:reference_passes]).exit_mach
+                       - np.array(ref_mach)).max() if reference_passes else float("nan"))
+
+    largest = plant_rows[-1]
+    at_goal = next((r for r in plant_rows if r["batch"] == GOAL_BATCH), None)
+    return {
+        "plant_kind": kind, "threads": int(numba.get_num_threads()),
+        "plant": plant_rows, "single_pass_ms": single_pass_ms,
+        "reference": {"passes": int(reference_passes), "seconds": ref_seconds,
+                      "passes_per_s": ref_rate},
+        "speedup_single_pass": (1e3 / single_pass_ms) / ref_rate,
+        "speedup_largest_batch": largest["passes_per_s"] / ref_rate,
+        "reference_max_exit_mach_error": float(mach_err),
+        "goals": {"single_pass_ms": GOAL_LATENCY_MS,
+                  "single_pass_met": bool(single_pass_ms <= GOAL_LATENCY_MS),
+                  "passes_per_s_at_batch": GOAL_BATCH,
+                  "passes_per_s": GOAL_PASSES_PER_S,
+                  "passes_per_s_met": (bool(at_goal["passes_per_s"] >= GOAL_PASSES_PER_S)
+                                       if at_goal else None)},
+    }
+
+
+def format_table(result: dict) -> str:
+    """The benchmark as a human-readable table."""
+    lines = [f"plant ({result['plant_kind']}, numba threads {result['threads']})",
+             f"{'batch':>8} {'seconds':>10} {'passes/s':>12}"]
+    for row in result["plant"]:
+        lines.append(f"{row['batch']:>8} {row['seconds']:>10.4f} {row['passes_per_s']:>12.0f}")
+    ref = result["reference"]
+    goals = result["goals"]
+    met = {True: "met", False: "MISSED", None: "not measured"}
+    lines += [
+        f"single pass latency (median): {result['single_pass_ms']:.3f} ms "
+        f"(goal <= {goals['single_pass_ms']:g} ms: {met[goals['single_pass_met']]})",
+        f"throughput at batch {goals['passes_per_s_at_batch']}: goal >= "
+        f"{goals['passes_per_s']:.0f} passes/s: {met[goals['passes_per_s_met']]}",
+        f"reference solve_ivp: {ref['passes_per_s']:.2f} passes/s over {ref['passes']} passes",
+        f"speed-up: single pass x{result['speedup_single_pass']:.0f}, "
+        f"largest batch x{result['speedup_largest_batch']:.0f}",
+        f"max |exit Mach plant - reference| on those passes: "
+        f"{result['reference_max_exit_mach_error']:.2e}"]
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mhd-repro bench`` (``--config`` is the CLI's common option)."""
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--batches", type=int, nargs="+", default=list(BATCHES),
+                        help="batch sizes to time")
+    parser.add_argument("--reference-passes", type=int, default=REFERENCE_PASSES,
+                        help="solve_ivp passes to time")
+    parser.add_argument("--latency-repeats", type=int, default=LATENCY_REPEATS,
+                        help="single passes timed for the latency")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark and print it; always exit 0 (the goals are reported, not enforced)."""
+    config = load_config(args.config)
+    result = benchmark(config, batches=tuple(args.batches),
+                       reference_passes=args.reference_passes,
+                       latency_repeats=args.latency_repeats)
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m mhd_repro.bench``: the benchmark without the package CLI."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default=None, help="config YAML (default config/config.yaml)")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
