@@ -1,0 +1,341 @@
+"""Exact gradient of a pass's cost J (Eq. 3) with respect to its beam currents.
+
+Method: a discrete adjoint of the plant's own RK4 scheme with the step sequence frozen.
+The forward sweep repeats ``plant._propagate`` step for step (same ``_step_size``,
+``_rk4``, ``_flowing`` and bisection, so it returns the plant's J to the last bit) and
+records the state at the start of every step, the step length h and the group. The
+backward sweep carries the adjoint lambda = dJ/dy from the exit to the inlet through the
+four RK4 stages of each step (stages recomputed from the recorded start state), using a
+hand-written vector-Jacobian product of ``plant.rhs``; every stage's dependence on the
+group's current j_b accumulates into dJ/dj_b of that group. Cost: one forward pass plus
+about three passes' worth of arithmetic, for all 100 components at once.
+
+Why this method. Complex step or finite differences need one pass per component (100
+passes per gradient); forward sensitivities carry a 5 x 100 matrix along the channel.
+The adjoint gives all 100 for the price of a few passes, which keeps the 18 optimisations
+of the true-optimum reference to seconds. Why frozen steps: the plant's step length
+depends on the state and the current (it follows the local n_e relaxation length), and
+the number of steps per group jumps by one as it moves, so J(j_b) of the discrete
+scheme is smooth only piecewise, with jumps of the size of its truncation error. The
+frozen-step derivative is the exact derivative of the smooth branch the current profile
+sits on (what an optimiser needs); it differs from the derivative of the underlying ODE
+only by the derivative of the truncation error, far below the finite-difference noise
+floor of the adaptive scheme (measured in ``tests/test_gradient.py``).
+
+Choking: where M reaches M_choke the pass ends inside a step of length h_c found by
+bisection, x_choke = x_start + h_c, and J = J_int + p1 (M_choke - M_e)^2 + r2 (L -
+x_choke)/L. h_c depends on the currents through M^2(y(h_c)) = M_choke^2 (implicit
+function theorem), which the backward sweep adds to the adjoint of the last step, with
+d y / d h_c from a complex step of ``plant._rk4``. The choked branch's gradient is then
+exact too, so the optimiser sees a finite cost and a meaningful slope on the cliff.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .plant import (_B2, _GAMMA, _ION, _K, _LG, _Q1, _QB, _R1AG2, _SIGMA, _TOL, _FAST, Plant,
+                    _flowing, _rk4, _step_size, rhs)
+
+MAX_STEPS = 60_000
+"""Steps recorded per pass; the plant takes ~1,000-6,000 (more only near choking)."""
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def rhs_vjp(rho, v, P, n, j, beta, c, a_rho, a_v, a_P, a_n, a_J):
+    """Vector-Jacobian product of ``plant.rhs``: seeds a (adjoints of drho, dv, dP, dn_e,
+    dJ) to (a . d rhs / d rho, ... / d v, ... / d P, ... / d n_e, ... / d j_b).
+
+    Reverse mode, line by line through ``plant.rhs`` (checked against a complex step of
+    ``plant.rhs`` itself in the tests).
+    """
+    g = c[_GAMMA]
+    k = c[_K]
+    b2 = c[_B2]
+    sigma = c[_SIGMA] * n / rho
+    q_beam = c[_QB] * j
+    lorentz = -sigma * v * b2 * (1.0 - k)
+    p_el = k * (1.0 - k) * sigma * v * v * b2
+    mach2 = rho * v * v / (g * P)
+    num = (g - 1.0) / g * (q_beam - p_el) - v * lorentz
+    den = P * (1.0 - mach2)
+    dv = num / den
+    dlnv = dv / v
+    net = q_beam - p_el
+    # adjoints of the intermediates, accumulated output by output
+    b_rho = 0.0
+    b_v = 0.0
+    b_P = 0.0
+    b_n = 0.0
+    b_j = 2.0 * c[_R1AG2] * j * a_J
+    # dJ = q1 net / (rho v) + r1 a_g^2 j^2
+    b_net = a_J * c[_Q1] / (rho * v)
+    b_rho -= a_J * c[_Q1] * net / (rho * rho * v)
+    b_v -= a_J * c[_Q1] * net / (rho * v * v)
+    # dn = (q_beam ion - beta n^2) / v - n dlnv
+    b_qb = a_n * c[_ION] / v
+    b_n += a_n * (-2.0 * beta * n / v - dlnv)
+    b_v -= a_n * (q_beam * c[_ION] - beta * n * n) / (v * v)
+    b_dlnv = -a_n * n
+    # dP = lorentz - rho v dv
+    b_lor = a_P
+    b_rho -= a_P * v * dv
+    b_v -= a_P * rho * dv
+    b_dv = -a_P * rho * v
+    # drho = -rho dlnv
+    b_rho -= a_rho * dlnv
+    b_dlnv -= a_rho * rho
+    # dlnv = dv / v
+    b_dv += b_dlnv / v + a_v
+    b_v -= b_dlnv * dlnv / v
+    # dv = num / den
+    b_num = b_dv / den
+    b_den = -b_dv * dv / den
+    b_P += b_den * (1.0 - mach2)
+    b_m2 = -b_den * P
+    b_rho += b_m2 * mach2 / rho
+    b_v += b_m2 * 2.0 * mach2 / v
+    b_P -= b_m2 * mach2 / P
+    # num = (g-1)/g net - v lorentz
+    b_net += b_num * (g - 1.0) / g
+    b_v -= b_num * lorentz
+    b_lor -= b_num * v
+    # net = q_beam - p_el
+    b_qb += b_net
+    b_pel = -b_net
+    # p_el = k (1-k) b2 sigma v^2 ; lorentz = -(1-k) b2 sigma v
+    b_sigma = b_pel * k * (1.0 - k) * b2 * v * v - b_lor * (1.0 - k) * b2 * v
+    b_v += b_pel * 2.0 * p_el / v + b_lor * lorentz / v
+    # sigma = c n / rho ; q_beam = c j
+    b_n += b_sigma * c[_SIGMA] / rho
+    b_rho -= b_sigma * sigma / rho
+    b_j += b_qb * c[_QB]
+    return b_rho, b_v, b_P, b_n, b_j
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _rk4_vjp(y, j, beta, c, h, lam):
+    """Adjoint of one frozen-h RK4 step: lam = dJ/dy(end) -> (dJ/dy(start), dJ/dj_b)."""
+    k1 = rhs(y[0], y[1], y[2], y[3], j, beta, c)
+    s2 = (y[0] + 0.5 * h * k1[0], y[1] + 0.5 * h * k1[1], y[2] + 0.5 * h * k1[2],
+          y[3] + 0.5 * h * k1[3])
+    k2 = rhs(s2[0], s2[1], s2[2], s2[3], j, beta, c)
+    s3 = (y[0] + 0.5 * h * k2[0], y[1] + 0.5 * h * k2[1], y[2] + 0.5 * h * k2[2],
+          y[3] + 0.5 * h * k2[3])
+    k3 = rhs(s3[0], s3[1], s3[2], s3[3], j, beta, c)
+    s4 = (y[0] + h * k3[0], y[1] + h * k3[1], y[2] + h * k3[2], y[3] + h * k3[3])
+    w = h / 6.0
+    # y_end = y + w (k1 + 2 k2 + 2 k3 + k4); stage i's input is y + (h or h/2) k_{i-1}
+    g4 = rhs_vjp(s4[0], s4[1], s4[2], s4[3], j, beta, c,
+                 w * lam[0], w * lam[1], w * lam[2], w * lam[3], w * lam[4])
+    g3 = rhs_vjp(s3[0], s3[1], s3[2], s3[3], j, beta, c,
+                 2 * w * lam[0] + h * g4[0], 2 * w * lam[1] + h * g4[1],
+                 2 * w * lam[2] + h * g4[2], 2 * w * lam[3] + h * g4[3], 2 * w * lam[4])
+    g2 = rhs_vjp(s2[0], s2[1], s2[2], s2[3], j, beta, c,
+                 2 * w * lam[0] + 0.5 * h * g3[0], 2 * w * lam[1] + 0.5 * h * g3[1],
+                 2 * w * lam[2] + 0.5 * h * g3[2], 2 * w * lam[3] + 0.5 * h * g3[3],
+                 2 * w * lam[4])
+    g1 = rhs_vjp(y[0], y[1], y[2], y[3], j, beta, c,
+                 w * lam[0] + 0.5 * h * g2[0], w * lam[1] + 0.5 * h * g2[1],
+                 w * lam[2] + 0.5 * h * g2[2], w * lam[3] + 0.5 * h * g2[3], w * lam[4])
+    # the cost integral J enters no rhs: its adjoint passes through unchanged
+    lam_start = (lam[0] + g1[0] + g2[0] + g3[0] + g4[0], lam[1] + g1[1] + g2[1] + g3[1] + g4[1],
+                 lam[2] + g1[2] + g2[2] + g3[2] + g4[2], lam[3] + g1[3] + g2[3] + g3[3] + g4[3],
+                 lam[4])
+    return lam_start, g1[4] + g2[4] + g3[4] + g4[4]
+
+
+@numba.njit(cache=True, fastmath=_FAST, nogil=True)
+def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
+    """Cost, exit Mach and dJ/dj_b of one pass; the forward loop is ``plant._propagate``'s.
+
+    cost_par = [p1, M_e, r2, L]; ys (MAX, 5), hs (MAX,), gs (MAX,) are the step record;
+    out receives [J, exit Mach, choked, x_choke, steps] (steps = -1: record overflow).
+    """
+    groups = currents.shape[0]
+    capacity = hs.shape[0]
+    y = (w0[0], w0[1], w0[2], w0[3], 0.0)
+    choked = False
+    x_choke = np.nan
+    n_steps = 0
+    for g in range(groups):
+        j = currents[g]
+        x = 0.0
+        length = c[_LG]
+        while x < length:
+            if n_steps == capacity:
+                out[4] = -1.0
+                return
+            k1 = rhs(y[0], y[1], y[2], y[3], j, beta, c)
+            h = min(_step_size(y, k1, j, beta, c), length - x)
+            y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, h)
+            for i in range(5):
+                ys[n_steps, i] = y[i]
+            gs[n_steps] = g
+            hs[n_steps] = h
+            n_steps += 1
+            if not _flowing(y_new, c):
+                lo, hi = 0.0, h
+                while hi - lo > c[_TOL]:
+                    mid = 0.5 * (lo + hi)
+                    trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, mid)
+                    if _flowing(trial, c):
+                        lo = mid
+                        y_new = trial
+                    else:
+                        hi = mid
+                if lo == 0.0:
+                    y_new = y
+                hs[n_steps - 1] = lo       # the last step is the partial one to the choke
+                choked = True
+                x_choke = g * length + x + lo
+                y = y_new
+                break
+            y = y_new
+            x = length if h == length - x else x + h
+        if choked:
+            break
+    p1, mach_target, r2, channel = cost_par[0], cost_par[1], cost_par[2], cost_par[3]
+    mach2 = y[0] * y[1] * y[1] / (c[_GAMMA] * y[2])
+    mach = np.sqrt(mach2)
+    cost = y[4] + p1 * (mach - mach_target) ** 2
+    if choked:
+        cost += r2 * (channel - x_choke) / channel
+    out[0] = cost
+    out[1] = mach
+    out[2] = 1.0 if choked else 0.0
+    out[3] = x_choke
+    out[4] = n_steps
+    # adjoint of the exit terms: d/dy p1 (M - M_e)^2, M = v sqrt(rho / (gamma P))
+    dm = 2.0 * p1 * (mach - mach_target) * mach
+    lam = (dm / (2.0 * y[0]), dm / y[1], -dm / (2.0 * y[2]), 0.0, 1.0)
+    for g in range(groups):
+        grad[g] = 0.0
+    for s in range(n_steps - 1, -1, -1):
+        y_s = (ys[s, 0], ys[s, 1], ys[s, 2], ys[s, 3], ys[s, 4])
+        j = currents[gs[s]]
+        h = hs[s]
+        if choked and s == n_steps - 1:
+            # h_c(y_s, j) solves M^2(Phi(y_s, j, h_c)) = M_choke^2, so
+            # dJ/dtheta = (lam - sc grad M^2)^T dPhi/dtheta with
+            # sc = (lam^T dPhi/dh - r2 / L) / (grad M^2 . dPhi/dh)
+            k1 = rhs(y_s[0], y_s[1], y_s[2], y_s[3], j, beta, c)
+            dy = _rk4(y_s[0], y_s[1], y_s[2], y_s[3], y_s[4], k1, j, beta, c,
+                      complex(h, 1e-30))
+            dphi = (dy[0].imag * 1e30, dy[1].imag * 1e30, dy[2].imag * 1e30,
+                    dy[3].imag * 1e30, dy[4].imag * 1e30)
+            gm = (mach2 / y[0], 2.0 * mach2 / y[1], -mach2 / y[2])
+            gm_dphi = gm[0] * dphi[0] + gm[1] * dphi[1] + gm[2] * dphi[2]
+            lam_dphi = (lam[0] * dphi[0] + lam[1] * dphi[1] + lam[2] * dphi[2]
+                        + lam[3] * dphi[3] + lam[4] * dphi[4])
+            sc = (lam_dphi - r2 / channel) / gm_dphi
+            lam = (lam[0] - sc * gm[0], lam[1] - sc * gm[1], lam[2] - sc * gm[2],
+                   lam[3], lam[4])
+        lam, dj = _rk4_vjp(y_s, j, beta, c, h, lam)
+        grad[gs[s]] += dj
+
+
+@numba.njit(parallel=True, cache=True)
+def _batch_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
+    for b in numba.prange(w0.shape[0]):
+        _pass_gradient(w0[b], currents[b], beta, c, cost_par, ys[b], hs[b], gs[b], grad[b],
+                       out[b])
+
+
+@dataclass(frozen=True)
+class CostGradient:
+    """Cost of passes and its gradient with respect to the beam currents."""
+
+    cost: np.ndarray
+    """(batch,) J of Eq. 3, as ``Plant.run`` computes it."""
+    gradient: np.ndarray
+    """(batch, groups) dJ/dj_b, per A/m^2."""
+    exit_mach: np.ndarray
+    """(batch,) exit Mach number (at the choke if choked)."""
+    choked: np.ndarray
+    """(batch,) bool."""
+    x_choke: np.ndarray
+    """(batch,) choke position, m; NaN if not choked."""
+    steps: np.ndarray
+    """(batch,) RK4 steps of the forward sweep."""
+
+
+class CostGradientKernel:
+    """Reusable buffers for the adjoint gradient of one plant's passes.
+
+    Parameters
+    ----------
+    plant : Plant
+        The nominal model or the actual plant.
+    batch : int
+        Passes per call (one buffer of ``MAX_STEPS`` recorded steps each).
+    """
+
+    def __init__(self, plant: Plant, batch: int = 1):
+        self.plant = plant
+        cost = plant.config.cost
+        self.cost_par = np.array([cost.p1, cost.exit_mach_target, cost.r2,
+                                  plant.config.channel.length])
+        self._ys = np.empty((batch, MAX_STEPS, 5))
+        self._hs = np.empty((batch, MAX_STEPS))
+        self._gs = np.empty((batch, MAX_STEPS), np.int64)
+        self.batch = batch
+
+    def single(self, inlet: np.ndarray, currents: np.ndarray) -> tuple[float, np.ndarray]:
+        """(J, dJ/dj_b (groups,)) of one pass; releases the GIL (threads may share a plant).
+
+        Parameters
+        ----------
+        inlet : ndarray, shape (4,)
+            Inlet state w(0).
+        currents : ndarray, shape (groups,)
+            j_b of each group, A/m^2 (clipped to the allowed range).
+        """
+        currents = np.ascontiguousarray(self.plant.clip_currents(currents))
+        grad = np.empty(len(currents))
+        out = np.empty(5)
+        _pass_gradient(np.ascontiguousarray(inlet, float), currents, self.plant.beta,
+                       self.plant.constants, self.cost_par, self._ys[0], self._hs[0],
+                       self._gs[0], grad, out)
+        if out[4] < 0:
+            raise RuntimeError(f"pass needs more than {MAX_STEPS} RK4 steps")
+        return float(out[0]), grad
+
+    def step_record(self, row: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """(h (steps,) m, group (steps,)) of the last call's pass ``row``: the frozen
+        step sequence the gradient differentiates (the last one ends at a choke)."""
+        return self._hs[row, :steps].copy(), self._gs[row, :steps].copy()
+
+    def __call__(self, inlet: np.ndarray, currents: np.ndarray) -> CostGradient:
+        """Cost and gradient of a batch: inlet (batch, 4), currents (batch, groups) A/m^2."""
+        inlet = np.ascontiguousarray(np.atleast_2d(inlet), float)
+        currents = np.ascontiguousarray(np.atleast_2d(self.plant.clip_currents(currents)))
+        batch = len(currents)
+        if batch > self.batch or inlet.shape != (batch, 4):
+            raise ValueError(f"need inlet ({batch}, 4) and at most {self.batch} passes")
+        grad = np.empty(currents.shape)
+        out = np.empty((batch, 5))
+        _batch_gradient(inlet, currents, self.plant.beta, self.plant.constants,
+                        self.cost_par, self._ys, self._hs, self._gs, grad, out)
+        if np.any(out[:, 4] < 0):
+            raise RuntimeError(f"a pass needs more than {MAX_STEPS} RK4 steps")
+        return CostGradient(out[:, 0], grad, out[:, 1], out[:, 2] > 0.5, out[:, 3],
+                            out[:, 4].astype(np.int64))
+
+
+def cost_gradient(plant: Plant, inlet: np.ndarray, currents: np.ndarray) -> CostGradient:
+    """J (Eq. 3) and dJ/dj_b of a batch of passes by the discrete adjoint.
+
+    Parameters
+    ----------
+    plant : Plant
+    inlet : ndarray, shape (batch, 4)
+        Inlet states w(0).
+    currents : ndarray, shape (batch, groups)
+        Beam current densities j_b, A/m^2.
+    """
+    currents = np.atleast_2d(currents)
+    return CostGradientKernel(plant, len(currents))(inlet, currents)
