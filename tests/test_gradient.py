@@ -52,7 +52,8 @@ def test_rhs_vjp_matches_complex_step_of_plant_rhs(nominal):
     c = nominal.constants
     seed = np.array([0.3, -1.2, 0.7, 2e-5, 1.1])
     w = nominal.inlet(30.0, 8.0)[0]
-    for state in ([w[0] * 1.3, w[1] * 0.6, w[2] * 5.0, 3e17], [w[0] * 4, w[1] * 0.3, w[2] * 40, 1e18]):
+    for state in ([w[0] * 1.3, w[1] * 0.6, w[2] * 5.0, 3e17],
+                  [w[0] * 4.0, w[1] * 0.3, w[2] * 40.0, 1e18]):
         for j in (2.0, 60.0):
             args = [*state, j]
             jac = np.empty((5, 5))
