@@ -191,12 +191,15 @@ def power_budget(plant: Plant, altitude_km: float, mach: float, current: float) 
 
 
 def convergence_study(config: Config, altitude_km: float, mach: float, currents: np.ndarray,
-                      kind: str, levels: int = CONVERGENCE_LEVELS) -> dict:
+                      kind: str, levels: int | None = None) -> dict:
     """Exit-Mach error against a tight reference as the step control is refined.
 
     Level k scales both ``relaxation_fraction`` and ``transient_fraction`` by 2^-k.
     The order is the least-squares slope of log(error) against log(mean step).
+    ``levels`` defaults to ``CONVERGENCE_LEVELS``, the reference to ``CONVERGENCE_REFERENCE``
+    (both read at call time, so a quick test can lower them).
     """
+    levels = CONVERGENCE_LEVELS if levels is None else levels
     ref_plant = Plant(config, kind)
     inlet = ref_plant.inlet(altitude_km, mach)
     reference = reference_pass(ref_plant, inlet[0], currents, **CONVERGENCE_REFERENCE)

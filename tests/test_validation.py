@@ -1,0 +1,90 @@
+"""The plant validation stage on a tiny grid, and the spec's power-budget anchor."""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+
+import matplotlib.image
+import numpy as np
+import pytest
+import yaml
+
+from mhd_repro import validation
+from mhd_repro.config import DEFAULT_CONFIG, load_config
+from mhd_repro.plant import Plant
+
+CONFIG = load_config()
+
+
+def test_power_budget_matches_the_spec_anchor():
+    # Spec section 1 (after Macheret, Shneider and Miles): at 30 km, M 8, 11 A/m^2 this model
+    # extracts about 2.1 MW for 0.165 MW of beam power at 2.78 kg/s. Measured: 2.1231 MW
+    # from the energy balance, 2.1124 MW by the trapezoidal rule on the 3 cm profile (which
+    # cuts the n_e rise in the first group), 0.165000 MW, 2.7772 kg/s.
+    budget = validation.power_budget(Plant(CONFIG, "nominal"), 30.0, 8.0, 11.0)
+    assert budget["mass_flow_kg_s"] == pytest.approx(2.78, abs=0.01)
+    assert budget["beam_power_W"] == pytest.approx(0.165e6, rel=1e-12)
+    assert budget["electrical_power_W"] == pytest.approx(2.1e6, abs=0.05e6)
+    assert budget["electrical_power_trapezoid_W"] == pytest.approx(
+        budget["electrical_power_W"], rel=1e-2)
+
+
+def test_random_profiles_are_seeded_and_in_range():
+    a = validation.random_profiles(np.random.default_rng(3), 4, 100)
+    b = validation.random_profiles(np.random.default_rng(3), 4, 100)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (4, 100) and a.min() >= 1.0 and a.max() <= 100.0
+    # log-uniform: the median of log j sits near the middle of [log 1, log 100]
+    assert np.median(np.log(a)) == pytest.approx(np.log(10.0), abs=0.3)
+
+
+@pytest.fixture
+def tiny_config(tmp_path):
+    raw = copy.deepcopy(yaml.safe_load(DEFAULT_CONFIG.read_text()))
+    raw["validation"].update({"grid_altitude_km": [30.0], "grid_mach": [8.0],
+                              "currents": [0.0, 11.0, 500.0], "random_profiles": 1})
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def test_stage_runs_on_a_tiny_grid(tiny_config, tmp_path, monkeypatch):
+    # Two refinement levels against LSODA keep this test to seconds; the stage's own
+    # defaults (5 levels, Radau) are what the workflow runs.
+    monkeypatch.setattr(validation, "CONVERGENCE_LEVELS", 2)
+    monkeypatch.setattr(validation, "CONVERGENCE_REFERENCE", {"method": "LSODA", "rtol": 1e-10})
+    json_out = tmp_path / "plant" / "validation.json"
+    figure = tmp_path / "figures" / "plant_validation.png"
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--config")
+    validation.add_arguments(parser)
+    args = parser.parse_args(["--config", str(tiny_config), "--json-out", str(json_out),
+                              "--figure", str(figure)])
+    assert validation.run(args) == 0
+
+    metrics = json.loads(json_out.read_text())
+    assert metrics["cases_per_plant"] == 4
+    assert metrics["within_tolerance"] is True and metrics["choke_disagreements"] == 0
+    for kind in Plant.KINDS:
+        plant = metrics["plants"][kind]
+        for key in ("exit_mach_max_abs_error", "exit_mach_mean_abs_error", "cost_max_abs_error",
+                    "cost_mean_abs_error", "x_choke_max_abs_error", "choke_disagreements",
+                    "mass_flux_max_rel_deviation", "energy_max_rel_residual",
+                    "plant_passes_per_s", "reference_passes_per_s", "speedup"):
+            assert np.isfinite(plant[key]), key
+        assert plant["choked_cases"] >= 1           # 500 A/m^2 chokes
+        assert plant["exit_mach_max_abs_error"] <= metrics["mach_tolerance"]
+    assert set(metrics["power_budget"]) >= {"mass_flow_kg_s", "beam_power_W",
+                                            "electrical_power_W"}
+    convergence = metrics["convergence"]
+    assert len(convergence["cases"]) == 2 and np.isfinite(convergence["order"])
+    for study in convergence["cases"].values():
+        assert len(study["exit_mach_error"]) == 2
+        assert study["mean_step_m"][1] < study["mean_step_m"][0]
+    assert metrics["wall_time_s"] > 0
+
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    height, width = matplotlib.image.imread(figure).shape[:2]
+    assert width > 1000 and height > 600
