@@ -77,3 +77,27 @@ offline:                       # spec section 5: predictive control + DP on the 
   q_samples_per_sensor: 4000   # Eq. 7 samples for the Q-network initialisation
 
 exploration: 0.2               # Eqs. 8-9: alpha x (1 + eps), eps uniform in [-0.2, 0.2]
+
+online:                        # spec section 6
+  leg_steps: 25                # legs of 25 time steps; Mach 7.2 -> 8.8, then 8.8 -> 7.2
+  window: 30                   # semi-batch LM: one step per time step on the last 30 samples
+  batch_iterations: 20         # LM iterations of the batch fit closing each evaluation period
+  damping_floor: 1.0e-2        # LM damping floor (standardised units)
+  verify_every: 30             # verification period on the 9 points of Eq. 20, time steps
+  improvement:                 # steepest descent on Q (Eqs. 11-12), adaptive step
+    initial_step: 0.05
+    grow: 1.5
+    shrink: 0.5
+    candidates: 40
+  cases:
+    simultaneous:              # Case 1: 150 x 5 = 750 steps
+      evaluation_steps: 150
+      improvements: 5
+      step_limit: 0.2          # RMS change of log alpha allowed per improvement
+    sequential:                # Case 2: 150 x 2 per sensor = 1200 steps
+      evaluation_steps: 150
+      improvements_per_sensor: 2
+      step_limit: 0.35
+    bootstrapped:              # Case 3: 775 steps
+      schedule: [[150, 150], [125, 100], [90, 60], [50, 50]]   # sensor 4, 3, 2, 1
+      step_limit: 0.35

@@ -25,6 +25,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "plant validation: the batched plant against the solve_ivp reference"),
     "bench": ("mhd_repro.bench", "time the batched plant (passes per second)"),
     "optimum": ("mhd_repro.optimum", "direct optimum of the 100 beam currents"),
+    "offline": ("mhd_repro.offline", "off-line DP design on the nominal model (Ref. 10)"),
+    "qinit": ("mhd_repro.qinit", "Q-network initialisation from the design (Eq. 7)"),
+    "online": ("mhd_repro.online.stage", "on-line Q-learning on the actual plant (Cases 1-3)"),
 }
 """Sub-command -> (module, one-line help)."""
 

@@ -35,6 +35,7 @@ import torch
 from .closed_loop import policy_log_alpha, rollout, section_currents
 from .config import Config, load_config
 from .fitting import minimise, split
+from .flight import report_index, verification_points
 from .networks import DTYPE, Controller, SectionPredictor, ValueNetwork, gaussian_basis
 from .plant import Plant, mach_number
 
@@ -272,13 +273,6 @@ def run_design(config: Config) -> Design:
     return Design(controllers, values, predictors, metrics)
 
 
-def verification_points(config: Config):
-    """The 9 points of Eq. 20: (altitude km (9,), Mach (9,))."""
-    v = config.raw["verification"]
-    alt, mach = np.meshgrid(v["altitude_km"], v["mach"], indexing="ij")
-    return alt.ravel(), mach.ravel()
-
-
 def evaluate(config: Config, controllers: list[Controller]) -> dict:
     """Exit Mach and cost of the controllers at the 9 points, nominal and actual plant."""
     alt, mach = verification_points(config)
@@ -335,8 +329,7 @@ def run(args) -> int:
     metrics = {"design": design.metrics, "points": evaluate(config, design.controllers)}
     rp = config.raw["verification"]["report_point"]
     pts = metrics["points"]
-    k = [i for i, (a, m) in enumerate(zip(pts["altitude_km"], pts["mach"]))
-         if a == rp["altitude_km"] and m == rp["mach"]][0]
+    k = report_index(config)
     metrics["report_point"] = {"altitude_km": rp["altitude_km"], "mach": rp["mach"],
                                "exit_mach_nominal": pts["nominal"]["exit_mach"][k],
                                "exit_mach_actual": pts["actual"]["exit_mach"][k]}

@@ -5,7 +5,7 @@ definitions:
   positive: {type: number, exclusiveMinimum: 0}
   nonnegative: {type: number, minimum: 0}
   range: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
-required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, verification, integrator, validation, offline, exploration]
+required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, verification, integrator, validation, offline, exploration, online]
 properties:
   seed: {type: integer, minimum: 0}
   channel:
@@ -111,3 +111,46 @@ properties:
         maxItems: 3
       q_samples_per_sensor: {type: integer, minimum: 10}
   exploration: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+  online:
+    type: object
+    required: [leg_steps, window, batch_iterations, damping_floor, verify_every, improvement, cases]
+    properties:
+      leg_steps: {type: integer, minimum: 1}
+      window: {type: integer, minimum: 1}
+      batch_iterations: {type: integer, minimum: 0}
+      damping_floor: {$ref: "#/definitions/positive"}
+      verify_every: {type: integer, minimum: 1}
+      improvement:
+        type: object
+        required: [initial_step, grow, shrink, candidates]
+        properties:
+          initial_step: {$ref: "#/definitions/positive"}
+          grow: {type: number, minimum: 1}
+          shrink: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+          candidates: {type: integer, minimum: 0}
+      cases:
+        type: object
+        required: [simultaneous, sequential, bootstrapped]
+        properties:
+          simultaneous:
+            type: object
+            required: [evaluation_steps, improvements, step_limit]
+            properties:
+              evaluation_steps: {type: integer, minimum: 1}
+              improvements: {type: integer, minimum: 1}
+              step_limit: {$ref: "#/definitions/positive"}
+          sequential:
+            type: object
+            required: [evaluation_steps, improvements_per_sensor, step_limit]
+            properties:
+              evaluation_steps: {type: integer, minimum: 1}
+              improvements_per_sensor: {type: integer, minimum: 1}
+              step_limit: {$ref: "#/definitions/positive"}
+          bootstrapped:
+            type: object
+            required: [schedule, step_limit]
+            properties:
+              schedule:
+                type: array
+                items: {type: array, items: {type: integer, minimum: 1}, minItems: 1}
+              step_limit: {$ref: "#/definitions/positive"}

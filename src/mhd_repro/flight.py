@@ -1,0 +1,66 @@
+"""The on-line flight (spec section 6), exploration (Eqs. 8-9) and the verification
+points (Eq. 20)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config
+
+
+@dataclass(frozen=True)
+class Flight:
+    """Inlet conditions per time step T_k: one pass of the channel each."""
+
+    altitude_km: np.ndarray
+    """(steps,) altitude of each step, km (one draw per leg)."""
+    mach: np.ndarray
+    """(steps,) flight Mach number of each step."""
+
+
+def flight(config: Config, steps: int, rng: np.random.Generator) -> Flight:
+    """Legs of ``leg_steps`` steps: Mach 7.2 -> 8.8 on odd legs, 8.8 -> 7.2 on even legs.
+
+    Each leg's altitude is drawn uniformly from the envelope by ``rng``.
+    """
+    online = config.raw["online"]
+    leg = online["leg_steps"]
+    lo, hi = config.raw["envelope"]["mach"]
+    legs = -(-steps // leg)
+    altitude = np.repeat(rng.uniform(*config.raw["envelope"]["altitude_km"], legs), leg)
+    ramp = np.linspace(lo, hi, leg)
+    mach = np.concatenate([ramp if k % 2 == 0 else ramp[::-1] for k in range(legs)])
+    return Flight(altitude[:steps], mach[:steps])
+
+
+def exploration_offset(rng: np.random.Generator, sections: int, basis: int, eps: float,
+                       section: int | None = None) -> tuple[int, np.ndarray]:
+    """Eqs. 8-9: one section explores, alpha x (1 + eps), eps uniform in [-eps, eps].
+
+    Returns (explored section (0-based), log-alpha offset (sections, basis)); the section
+    is drawn uniformly unless given (Cases 2 and 3 explore the section being learned).
+    """
+    if section is None:
+        section = int(rng.integers(sections))
+    offset = np.zeros((sections, basis))
+    offset[section] = np.log1p(rng.uniform(-eps, eps, basis))
+    return section, offset
+
+
+def verification_points(config: Config) -> tuple[np.ndarray, np.ndarray]:
+    """The 9 points of Eq. 20: (altitude km (9,), Mach (9,))."""
+    v = config.raw["verification"]
+    alt, mach = np.meshgrid(v["altitude_km"], v["mach"], indexing="ij")
+    return alt.ravel(), mach.ravel()
+
+
+def report_index(config: Config) -> int:
+    """Index of the report point (30 km, M 8) among the verification points."""
+    alt, mach = verification_points(config)
+    rp = config.raw["verification"]["report_point"]
+    hits = np.flatnonzero(np.isclose(alt, rp["altitude_km"]) & np.isclose(mach, rp["mach"]))
+    if len(hits) != 1:
+        raise ValueError("verification.report_point must be one of the verification points")
+    return int(hits[0])

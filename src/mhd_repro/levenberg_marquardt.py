@@ -1,0 +1,78 @@
+"""Levenberg-Marquardt on a network's flattened weights (policy evaluation, Sec. V).
+
+The semi-batch method of spec section 6: one damped Gauss-Newton step per time step on
+the composite error of a window of samples, damping mu x10 on a rejected step and /10 on
+an accepted one, never below ``floor`` (the problem is in standardised units, so a
+fixed floor is meaningful); and a short batch fit at the end of an evaluation period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+from torch.func import functional_call, jacrev
+
+
+def flat_parameters(module: torch.nn.Module) -> torch.Tensor:
+    """The module's trainable weights as one vector (a copy)."""
+    return torch.cat([p.detach().reshape(-1) for p in module.parameters()])
+
+
+def set_flat_parameters(module: torch.nn.Module, flat: torch.Tensor) -> None:
+    """Write a weight vector back into the module."""
+    torch.nn.utils.vector_to_parameters(flat.detach().clone(), module.parameters())
+
+
+def functional(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """f(flat_weights, x) -> module(x) flattened, differentiable in the weights."""
+    names = [n for n, _ in module.named_parameters()]
+    shapes = [p.shape for p in module.parameters()]
+    sizes = [p.numel() for p in module.parameters()]
+
+    def f(flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        params = {n: t.reshape(s) for n, t, s in zip(names, torch.split(flat, sizes), shapes)}
+        return functional_call(module, params, (x,)).reshape(-1)
+    return f
+
+
+@dataclass
+class Damping:
+    """The LM damping of one network, carried from step to step."""
+
+    mu: float = 1.0
+    floor: float = 1e-2
+    ceiling: float = 1e10
+
+
+def lm_step(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
+            damping: Damping, max_tries: int = 8) -> tuple[torch.Tensor, bool]:
+    """One Levenberg-Marquardt step on sum (f(theta, x) - y)^2.
+
+    Returns (new theta, accepted). On rejection mu grows x10 and the step is retried up to
+    ``max_tries`` times; on acceptance mu shrinks /10 (not below the floor).
+    """
+    r = f(theta, x) - y
+    loss = float(r @ r)
+    jac = jacrev(f)(theta, x)
+    a = jac.T @ jac
+    g = jac.T @ r
+    eye = torch.eye(len(theta), dtype=theta.dtype)
+    for _ in range(max_tries):
+        delta = torch.linalg.solve(a + damping.mu * eye, -g)
+        candidate = theta + delta
+        r_new = f(candidate, x) - y
+        if float(r_new @ r_new) < loss:
+            damping.mu = max(damping.mu / 10.0, damping.floor)
+            return candidate.detach(), True
+        damping.mu = min(damping.mu * 10.0, damping.ceiling)
+    return theta, False
+
+
+def lm_fit(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
+           damping: Damping, iterations: int) -> torch.Tensor:
+    """``iterations`` LM steps (the batch fit at the end of an evaluation period)."""
+    for _ in range(iterations):
+        theta, _ = lm_step(f, theta, x, y, damping)
+    return theta

@@ -1,0 +1,74 @@
+"""Case 3 (Sec. V.C): mixed Monte Carlo and bootstrapped, one sensor at a time, backwards.
+
+As Case 2, but while sensor i+1 is learned the tuples T(i) = {w_i, alpha_i, U_i, w_{i+1}}
+are stored (Eq. 16); once sensor i+1 is improved they give sensor i extra targets
+U_i + Q(i+1)(w_{i+1}, f_NN(w_{i+1}, W_PI(i+1))) (Eq. 18), added to its observed Monte
+Carlo errors (Eq. 17). Downstream Q networks keep being evaluated (not improved) so that
+they track the states the upstream changes send them. Shorter periods: sensor 4 150 + 150,
+sensor 3 125 + 100, sensor 2 90 + 60, sensor 1 50 + 50.
+
+    for sensor = 4, 3, 2, 1:
+        for each evaluation period of its schedule:
+            for each time step:
+                fly one pass, the learned section exploring            (Eqs. 8-9)
+                sensors >= learned: Monte Carlo sample, one LM step    (Eq. 10)
+                    (the learned sensor's window also holds its bootstrapped targets)
+                store T(learned - 1)                                   (Eq. 16)
+            batch LM fits; improve the learned controller              (Eqs. 11-12)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .common import Learner, Sample, monte_carlo_samples, period_states, t
+from ..closed_loop import policy_log_alpha
+
+
+def steps(config) -> int:
+    return int(sum(sum(p) for p in config.raw["online"]["cases"]["bootstrapped"]["schedule"]))
+
+
+def bootstrapped_targets(learner: Learner, sensor: int, tuples: list[tuple]) -> list[Sample]:
+    """Eq. 18: U_i + Q(i+1)(w_{i+1}, policy_{i+1}(w_{i+1})) for the stored tuples of sensor i."""
+    if not tuples:
+        return []
+    downstream = sensor + 1
+    flown = [tp for tp in tuples if tp[3] is not None]
+    q_next = {}
+    if flown:
+        w_next = np.stack([tp[3] for tp in flown])
+        z_next = policy_log_alpha(learner.controllers[downstream], w_next)
+        with torch.no_grad():
+            values = learner.q_networks[downstream](t(w_next), t(z_next)).numpy()
+        q_next = {id(tp): v for tp, v in zip(flown, values)}
+    return [Sample(w, z, float(u + q_next.get(id(tp), 0.0))) for tp in tuples
+            for w, z, u, _ in [tp]]
+
+
+def learn(learner: Learner) -> None:
+    schedule = learner.config.raw["online"]["cases"]["bootstrapped"]["schedule"]
+    window = learner.settings["window"]
+    tuples: dict[int, list[tuple]] = {i: [] for i in range(learner.sections)}
+    for k, sensor in enumerate(reversed(range(learner.sections))):
+        for length in schedule[k]:
+            boot = (bootstrapped_targets(learner, sensor, tuples[sensor])
+                    if sensor + 1 < learner.sections else [])
+            period = {i: [] for i in range(sensor, learner.sections)}
+            for _ in range(length):
+                episode, _ = learner.fly(explore=sensor)
+                for i, sample in monte_carlo_samples(episode, sensor).items():
+                    period[i].append(sample)
+                    extra = boot if i == sensor else []
+                    learner.evaluate(i, period[i][-window:] + extra)
+                if sensor > 0:                                              # Eq. 16
+                    w_next = episode.states[0, sensor]
+                    tuples[sensor - 1].append((
+                        episode.states[0, sensor - 1], episode.log_alpha[0, sensor - 1],
+                        float(episode.utility[0, sensor - 1]),
+                        w_next if np.all(np.isfinite(w_next)) else None))
+            for i, samples in period.items():
+                if samples:
+                    learner.batch_fit(i, samples + (boot if i == sensor else []))
+            learner.record_improvement([learner.improve(sensor, period_states(period[sensor]))])

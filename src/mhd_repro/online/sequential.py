@@ -1,0 +1,39 @@
+"""Case 2 (Sec. V.B): one sensor at a time, backwards.
+
+Q(4) depends on no downstream policy (Eqs. 13-15), so sensor 4 is evaluated and improved
+first, then 3, 2, 1; the other networks stay frozen.
+
+    for sensor = 4, 3, 2, 1:
+        for each of its 2 improvements:
+            for each of the 150 time steps of the evaluation period:
+                fly one pass, the learned section exploring            (Eqs. 8-9)
+                add its Monte Carlo sample; one semi-batch LM step     (Eq. 10)
+            batch LM fit of its Q network on the period's samples
+            improve its controller by steepest descent on Q            (Eqs. 11-12)
+"""
+
+from __future__ import annotations
+
+from .common import Learner, monte_carlo_samples, period_states
+
+
+def steps(config) -> int:
+    case = config.raw["online"]["cases"]["sequential"]
+    return case["evaluation_steps"] * case["improvements_per_sensor"] * (
+        config.channel.sensors - 1)
+
+
+def learn(learner: Learner) -> None:
+    case = learner.config.raw["online"]["cases"]["sequential"]
+    window = learner.settings["window"]
+    for sensor in reversed(range(learner.sections)):
+        for _ in range(case["improvements_per_sensor"]):
+            period = []
+            for _ in range(case["evaluation_steps"]):
+                episode, _ = learner.fly(explore=sensor)
+                sample = monte_carlo_samples(episode, sensor).get(sensor)
+                if sample is not None:
+                    period.append(sample)
+                    learner.evaluate(sensor, period[-window:])
+            learner.batch_fit(sensor, period)
+            learner.record_improvement([learner.improve(sensor, period_states(period))])

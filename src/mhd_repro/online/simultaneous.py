@@ -1,0 +1,36 @@
+"""Case 1 (Sec. V.A): simultaneous all-sensor evaluation and improvement.
+
+    for each of the 5 improvements:
+        for each of the 150 time steps of the evaluation period:
+            fly one pass, one section (chosen uniformly) exploring      (Eqs. 8-9)
+            every sensor at or downstream of the explored section adds its
+                Monte Carlo sample to its composite error              (Eq. 10)
+            one semi-batch LM step per such Q network
+        batch LM fit of each Q network on its period's samples
+        improve all 4 controllers by steepest descent on their Q       (Eqs. 11-12)
+"""
+
+from __future__ import annotations
+
+from .common import Learner, monte_carlo_samples, period_states
+
+
+def steps(config) -> int:
+    case = config.raw["online"]["cases"]["simultaneous"]
+    return case["evaluation_steps"] * case["improvements"]
+
+
+def learn(learner: Learner) -> None:
+    case = learner.config.raw["online"]["cases"]["simultaneous"]
+    window = learner.settings["window"]
+    for _ in range(case["improvements"]):
+        period = {i: [] for i in range(learner.sections)}
+        for _ in range(case["evaluation_steps"]):
+            episode, explored = learner.fly()
+            for sensor, sample in monte_carlo_samples(episode, explored).items():
+                period[sensor].append(sample)
+                learner.evaluate(sensor, period[sensor][-window:])
+        for sensor, samples in period.items():
+            learner.batch_fit(sensor, samples)
+        learner.record_improvement([learner.improve(sensor, period_states(samples))
+                                    for sensor, samples in period.items()])

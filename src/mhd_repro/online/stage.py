@@ -1,0 +1,67 @@
+"""The on-line stage's command: fly one case and write its results.
+
+Outputs under ``--out-dir`` (``results/online/<case>``): ``verification.csv`` (step,
+sensor, actual average Q, network average Q), ``flight_log.csv`` (step, altitude, Mach,
+explored section, exit Mach, ...), ``metrics.json`` and the final networks
+``networks.pt`` (not committed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from ..config import load_config
+from . import bootstrapped, sequential, simultaneous
+from .common import finish, make_learner
+
+CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
+"""Case name -> algorithm module (Cases 1, 2, 3 of Sec. V)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("case", choices=list(CASES), help="update algorithm (Cases 1-3)")
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
+    parser.add_argument("--q-networks", type=Path, default=Path("results/offline/q_networks.pt"))
+    parser.add_argument("--optimum", type=Path, default=None,
+                        help="optimum.json of the off-line stage, for the gap to optimal")
+    parser.add_argument("--out-dir", type=Path, default=None,
+                        help="default results/online/<case>")
+
+
+def gap_closed(before: float, after: float, optimum: float) -> float:
+    """Share of the gap to the optimum closed: (J_before - J_after) / (J_before - J_opt)."""
+    return (before - after) / (before - optimum)
+
+
+def run(args) -> int:
+    config = load_config(args.config)
+    torch.set_num_threads(1)
+    module = CASES[args.case]
+    step_limit = config.raw["online"]["cases"][args.case]["step_limit"]
+    learner = make_learner(config, args.case, args.design, args.q_networks,
+                           module.steps(config), step_limit)
+    module.learn(learner)
+    metrics = finish(learner)
+    if args.optimum is not None:
+        optimum = json.loads(Path(args.optimum).read_text())["actual"]
+        metrics["optimum"] = {"mean_cost": optimum["mean_cost"],
+                              "report_exit_mach": optimum["report_exit_mach"]}
+        metrics["gap_closed"] = gap_closed(metrics["before"]["mean_cost"],
+                                           metrics["after"]["mean_cost"], optimum["mean_cost"])
+    out = args.out_dir or Path("results/online") / args.case
+    out.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(learner.verification).to_csv(out / "verification.csv", index=False)
+    pd.DataFrame(learner.flight_log).to_csv(out / "flight_log.csv", index=False)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    torch.save({"controllers": [c.state_dict() for c in learner.controllers],
+                "q_networks": [q.state_dict() for q in learner.q_networks]}, out / "networks.pt")
+    print(f"[{args.case}] exit Mach at the report point {metrics['before']['report_exit_mach']:.3f}"
+          f" -> {metrics['after']['report_exit_mach']:.3f}; 9-point mean cost "
+          f"{metrics['before']['mean_cost']:.3f} -> {metrics['after']['mean_cost']:.3f} "
+          f"({metrics['seconds']} s)")
+    return 0
