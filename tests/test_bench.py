@@ -25,9 +25,9 @@ def test_bench_json_on_tiny_sizes(capsys):
                  "--latency-repeats", "3")
     assert bench.run(args) == 0
     result = json.loads(capsys.readouterr().out)
-    assert set(result) >= {"plant", "single_pass_ms", "reference", "speedup_single_pass",
+    assert set(result) >= {"plant", "single_pass_ms", "single_pass_ms_one_thread", "reference", "speedup_single_pass",
                            "speedup_largest_batch", "reference_max_exit_mach_error", "goals",
-                           "threads", "plant_kind"}
+                           "threads", "plant_kind", "load_average_1min"}
     assert [row["batch"] for row in result["plant"]] == [1, 4]
     assert all(row["passes_per_s"] > 0 for row in result["plant"])
     assert result["reference"]["passes"] == 2 and result["reference"]["passes_per_s"] > 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -70,13 +71,15 @@ def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE
     currents = smooth_currents(rng, n, config)
     plant.run(inlet[:2], currents[:2])          # numba: load or compile before timing
 
-    latency = []
-    for i in range(latency_repeats):
-        b = i % n
-        start = time.perf_counter()
-        plant.run(inlet[b:b + 1], currents[b:b + 1])
-        latency.append(time.perf_counter() - start)
-    single_pass_ms = float(np.median(latency) * 1e3) if latency else float("nan")
+    threads = numba.get_num_threads()
+    single_pass_ms = _latency_ms(plant, inlet, currents, latency_repeats)
+    # A parallel region of one pass still wakes every worker thread; on a loaded machine
+    # that synchronisation, not the integration, dominates (measured 8 ms vs 0.16 ms).
+    numba.set_num_threads(1)
+    try:
+        single_thread_ms = _latency_ms(plant, inlet, currents, latency_repeats)
+    finally:
+        numba.set_num_threads(threads)
 
     plant_rows = []
     for batch in batches:
@@ -100,8 +103,10 @@ def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE
     largest = plant_rows[-1]
     at_goal = next((r for r in plant_rows if r["batch"] == GOAL_BATCH), None)
     return {
-        "plant_kind": kind, "threads": int(numba.get_num_threads()),
+        "plant_kind": kind, "threads": int(threads),
+        "load_average_1min": float(os.getloadavg()[0]),
         "plant": plant_rows, "single_pass_ms": single_pass_ms,
+        "single_pass_ms_one_thread": single_thread_ms,
         "reference": {"passes": int(reference_passes), "seconds": ref_seconds,
                       "passes_per_s": ref_rate},
         "speedup_single_pass": (1e3 / single_pass_ms) / ref_rate,
@@ -116,9 +121,21 @@ def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE
     }
 
 
+def _latency_ms(plant: Plant, inlet: np.ndarray, currents: np.ndarray, repeats: int) -> float:
+    """Median wall time of one pass, ms, cycling through the prepared passes."""
+    latency = []
+    for i in range(repeats):
+        b = i % len(inlet)
+        start = time.perf_counter()
+        plant.run(inlet[b:b + 1], currents[b:b + 1])
+        latency.append(time.perf_counter() - start)
+    return float(np.median(latency) * 1e3) if latency else float("nan")
+
+
 def format_table(result: dict) -> str:
     """The benchmark as a human-readable table."""
-    lines = [f"plant ({result['plant_kind']}, numba threads {result['threads']})",
+    lines = [f"plant ({result['plant_kind']}, numba threads {result['threads']}, "
+             f"load average {result['load_average_1min']:.2f} on {os.cpu_count()} CPUs)",
              f"{'batch':>8} {'seconds':>10} {'passes/s':>12}"]
     for row in result["plant"]:
         lines.append(f"{row['batch']:>8} {row['seconds']:>10.4f} {row['passes_per_s']:>12.0f}")
@@ -127,7 +144,8 @@ def format_table(result: dict) -> str:
     met = {True: "met", False: "MISSED", None: "not measured"}
     lines += [
         f"single pass latency (median): {result['single_pass_ms']:.3f} ms "
-        f"(goal <= {goals['single_pass_ms']:g} ms: {met[goals['single_pass_met']]})",
+        f"(goal <= {goals['single_pass_ms']:g} ms: {met[goals['single_pass_met']]}); "
+        f"with one numba thread: {result['single_pass_ms_one_thread']:.3f} ms",
         f"throughput at batch {goals['passes_per_s_at_batch']}: goal >= "
         f"{goals['passes_per_s']:.0f} passes/s: {met[goals['passes_per_s_met']]}",
         f"reference solve_ivp: {ref['passes_per_s']:.2f} passes/s over {ref['passes']} passes",
