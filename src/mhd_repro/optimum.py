@@ -351,9 +351,9 @@ def load_optimum(out_dir: str | Path) -> Optimum:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mhd-repro optimum``."""
-    parser.add_argument("--config", type=Path, default=None,
+    parser.add_argument("--config", type=Path, default=None, metavar="PATH",
                         help="experiment config (default config/config.yaml)")
-    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"),
+    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"), metavar="DIR",
                         help="where optimum.json and optimum_currents.csv go")
 
 
@@ -375,8 +375,3 @@ def run(args: argparse.Namespace) -> int:
     _log(f"optimum: {time.perf_counter() - start:.1f} s")
     return 0
 
-
-if __name__ == "__main__":
-    _parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(_parser)
-    sys.exit(run(_parser.parse_args()))
