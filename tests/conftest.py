@@ -19,3 +19,41 @@ def reset_global_state():
     matplotlib.use("Agg")
     torch.set_default_dtype(dtype)
     torch.set_num_threads(threads)
+
+
+def small_config(**sections):
+    """The shipped config with smaller stages: ``sections`` maps 'a.b' keys to values."""
+    import copy
+
+    from mhd_repro.config import DEFAULT_CONFIG, from_mapping
+    import yaml
+
+    data = copy.deepcopy(yaml.safe_load(DEFAULT_CONFIG.read_text()))
+    data["offline"].update(states_per_sensor=300, fit_iterations=60, design_iterations=30,
+                           design_sweeps=1, design_rounds=1, q_samples_per_sensor=300,
+                           baseline_currents=[2.0, 100.0, 12])
+    data["online"]["cases"]["simultaneous"].update(evaluation_steps=20, improvements=2)
+    data["online"]["cases"]["sequential"].update(evaluation_steps=10, improvements_per_sensor=1)
+    data["online"]["cases"]["bootstrapped"]["schedule"] = [[10], [10], [10], [10]]
+    for key, value in sections.items():
+        node = data
+        *path, last = key.split(".")
+        for p in path:
+            node = node[p]
+        node[last] = value
+    return from_mapping(data)
+
+
+@pytest.fixture(scope="session")
+def small_offline(tmp_path_factory):
+    """A small off-line design and its Q networks: (config, design.pt, q_networks.pt)."""
+    from mhd_repro import offline, qinit
+
+    config = small_config()
+    out = tmp_path_factory.mktemp("offline")
+    torch.set_num_threads(1)
+    design = offline.run_design(config)
+    offline.save_design(design, out / "design.pt")
+    q_networks, _ = qinit.initialise_q_networks(config, out / "design.pt")
+    qinit.save_q_networks(q_networks, out / "q_networks.pt")
+    return config, out / "design.pt", out / "q_networks.pt", design

@@ -1,0 +1,78 @@
+"""Off-line design (Ref. 10, spec section 5) and the Q-network initialisation (Eq. 7)."""
+
+import numpy as np
+import torch
+
+from conftest import small_config
+from mhd_repro import offline, qinit
+from mhd_repro.closed_loop import rollout
+from mhd_repro.plant import Plant, mach_number
+
+
+def test_value_of_exit_is_the_exit_cost():
+    config = small_config()
+    plant = Plant(config, "nominal")
+    r = plant.fly([27.0, 30.0, 33.0], [7.2, 8.0, 8.8], np.full((3, 100), 4.0))
+    w = r.sensor_states[:, -1]
+    v5 = offline.exit_cost_torch(config, torch.as_tensor(w)).numpy()
+    np.testing.assert_allclose(v5, plant.exit_cost(mach_number(w, plant.gamma),
+                                                   np.full(3, np.nan)), rtol=1e-12)
+
+
+def test_uniform_log_alpha_gives_a_nearly_uniform_profile():
+    from mhd_repro.networks import gaussian_basis
+    profile = np.exp(offline.uniform_log_alpha(25)) @ gaussian_basis(25).numpy().T
+    assert np.max(np.abs(profile - 1.0)) < 0.05
+
+
+def test_best_uniform_current_beats_its_neighbours():
+    config = small_config()
+    plant = Plant(config, "nominal")
+    j = offline.best_uniform_current(plant, np.array([30.0]), np.array([8.0]), (2.0, 100.0, 40))
+    costs = [plant.fly(30.0, 8.0, np.full((1, 100), j[0] * f)).cost[0] for f in (0.9, 1.0, 1.1)]
+    assert costs[1] < costs[0] and costs[1] < costs[2]
+
+
+def test_predictors_beat_the_trivial_baseline(small_offline):
+    _, _, _, design = small_offline
+    for entry in design.metrics["sweeps"][-1]:
+        fit = entry["predictor"]
+        assert np.all(np.array(fit["held_out_rms"]) < 0.5 * np.array(fit["trivial_rms"])), entry
+
+
+def test_design_is_judged_on_the_plant_close_to_its_prediction(small_offline):
+    _, _, _, design = small_offline
+    for entry in design.metrics["sweeps"][-1]:
+        assert abs(entry["predicted_objective"] - entry["plant_objective"]) < 0.1, entry
+
+
+def test_value_networks_fit_the_achieved_cost_to_go(small_offline):
+    config, design_path, _, _ = small_offline
+    controllers, values, _ = offline.load_design(config, design_path)
+    plant = Plant(config, "nominal")
+    inlet = plant.inlet([27.0, 30.0, 33.0], [7.2, 8.0, 8.8])
+    r = rollout(plant, controllers, inlet)
+    with torch.no_grad():
+        v1 = values[0](torch.as_tensor(inlet)).numpy()
+    np.testing.assert_allclose(v1, r.cost, atol=0.5)
+
+
+def test_design_is_deterministic_under_the_seed(small_offline):
+    config, _, _, design = small_offline
+    torch.set_num_threads(1)
+    again = offline.run_design(config)
+    for a, b in zip(design.controllers + design.values, again.controllers + again.values):
+        sa, sb = a.state_dict(), b.state_dict()
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_q_networks_fit_equation_7(small_offline):
+    config, design_path, q_path, _ = small_offline
+    controllers, values, _ = offline.load_design(config, design_path)
+    q_nets = qinit.load_q_networks(q_path)
+    rng = np.random.default_rng(5)
+    for i in (0, 3):
+        w, z, q = qinit.q_samples(config, controllers, values, rng, i, 100)
+        with torch.no_grad():
+            pred = q_nets[i](torch.as_tensor(w), torch.as_tensor(z)).numpy()
+        assert np.sqrt(np.mean((pred - q) ** 2)) < 0.25 * np.std(q) + 0.05

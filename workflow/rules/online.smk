@@ -1,0 +1,38 @@
+# Stage 4: on-line policy-iteration Q-learning on the actual plant, one rule instance per
+# update algorithm (Sec. V): simultaneous (Case 1), sequential (Case 2), bootstrapped
+# (Case 3). The three run in parallel under -c2.
+
+CASES = ["simultaneous", "sequential", "bootstrapped"]
+
+
+wildcard_constraints:
+    case="|".join(CASES),
+
+
+rule online:
+    message:
+        "On-line Q-learning, {wildcards.case} case, on the actual plant over the flight"
+    input:
+        code=code("online.stage", "online.common", "online.{case}", "closed_loop", "flight",
+                  "levenberg_marquardt", "networks", "plant", "config"),
+        design=rules.offline_design.output.design,
+        q_networks=rules.q_init.output.q_networks,
+        optimum=rules.optimum.output.metrics,
+    output:
+        metrics="results/online/{case}/metrics.json",
+        verification="results/online/{case}/verification.csv",
+        flight_log="results/online/{case}/flight_log.csv",
+        networks="results/online/{case}/networks.pt",
+    params:
+        config_file=CONFIG_FILE,
+        out_dir=lambda wildcards, output: Path(output.metrics).parent,
+        values=sections(*PLANT_SECTIONS, "seed", "exploration", "online", "verification"),
+    log:
+        "logs/online/{case}.log",
+    benchmark:
+        "benchmarks/online/{case}.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro online {wildcards.case} "
+        "--config {params.config_file} --design {input.design} "
+        "--q-networks {input.q_networks} --optimum {input.optimum} "
+        "--out-dir {params.out_dir} > {log} 2>&1"
