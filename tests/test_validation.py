@@ -40,29 +40,47 @@ def test_random_profiles_are_seeded_and_in_range():
     assert np.median(np.log(a)) == pytest.approx(np.log(10.0), abs=0.3)
 
 
-@pytest.fixture
-def tiny_config(tmp_path):
+def _tiny_config(tmp_path, **integrator):
     raw = copy.deepcopy(yaml.safe_load(DEFAULT_CONFIG.read_text()))
     raw["validation"].update({"grid_altitude_km": [30.0], "grid_mach": [8.0],
                               "currents": [0.0, 11.0, 500.0], "random_profiles": 1})
+    raw["integrator"].update(integrator)
     path = tmp_path / "tiny.yaml"
     path.write_text(yaml.safe_dump(raw))
     return path
 
 
-def test_stage_runs_on_a_tiny_grid(tiny_config, tmp_path, monkeypatch):
-    # Two refinement levels against LSODA keep this test to seconds; the stage's own
-    # defaults (5 levels, Radau) are what the workflow runs.
+def _run_stage(config_path, tmp_path, monkeypatch) -> int:
+    # Two refinement levels against LSODA keep this to seconds; the stage's own defaults
+    # (5 levels, Radau) are what the workflow runs.
     monkeypatch.setattr(validation, "CONVERGENCE_LEVELS", 2)
     monkeypatch.setattr(validation, "CONVERGENCE_REFERENCE", {"method": "LSODA", "rtol": 1e-10})
-    json_out = tmp_path / "plant" / "validation.json"
-    figure = tmp_path / "figures" / "plant_validation.png"
     parser = argparse.ArgumentParser()
     parser.add_argument("--config")
     validation.add_arguments(parser)
-    args = parser.parse_args(["--config", str(tiny_config), "--json-out", str(json_out),
-                              "--figure", str(figure)])
-    assert validation.run(args) == 0
+    args = parser.parse_args(["--config", str(config_path),
+                              "--json-out", str(tmp_path / "plant" / "validation.json"),
+                              "--figure", str(tmp_path / "figures" / "plant_validation.png")])
+    return validation.run(args)
+
+
+def test_stage_fails_when_the_integrator_is_too_coarse(tmp_path, monkeypatch):
+    # Steps of 2.5 relaxation lengths sit near RK4's stability limit (|h lambda| < 2.78).
+    # Measured on the tiny grid (30 km, M 8): nominal |dM| 2.5e-5 but |dx_choke| 1.8e-2 m,
+    # actual |dM| 2.4e-2. Both plants must fail, each on its own criterion.
+    config_path = _tiny_config(tmp_path, relaxation_fraction=2.5, transient_fraction=2.5)
+    assert _run_stage(config_path, tmp_path, monkeypatch) == 1
+    metrics = json.loads((tmp_path / "plant" / "validation.json").read_text())
+    assert metrics["within_tolerance"] is False
+    assert metrics["plants"]["nominal"]["within_tolerance"] is False
+    assert metrics["plants"]["nominal"]["x_choke_max_abs_error"] > metrics["x_choke_tolerance_m"]
+    assert metrics["plants"]["actual"]["exit_mach_max_abs_error"] > metrics["mach_tolerance"]
+
+
+def test_stage_runs_on_a_tiny_grid(tmp_path, monkeypatch):
+    json_out = tmp_path / "plant" / "validation.json"
+    figure = tmp_path / "figures" / "plant_validation.png"
+    assert _run_stage(_tiny_config(tmp_path), tmp_path, monkeypatch) == 0
 
     metrics = json.loads(json_out.read_text())
     assert metrics["cases_per_plant"] == 4

@@ -48,6 +48,9 @@ CONVERGENCE_REFERENCE = {"method": "Radau", "rtol": 1e-10}
 default LSODA at 1e-10 is off by up to ~3e-9, which would floor the refined levels."""
 
 
+X_CHOKE_TOLERANCE = 1e-3
+"""m: the choke crossing must be located to this (spec section 3). Not in the config yet."""
+
 PROFILE_GROUPS = 1500
 """Sampling of the profile figure: every 2 mm (the current there is uniform)."""
 
@@ -254,13 +257,15 @@ def validate(config: Config) -> tuple[dict, dict]:
     tolerance = config.raw["validation"]["mach_tolerance"]
     log(f"validation grid: {len(cases['mach'])} cases per plant")
     metrics = {"cases_per_plant": int(len(cases["mach"])), "mach_tolerance": tolerance,
-               "plants": {}}
+               "x_choke_tolerance_m": X_CHOKE_TOLERANCE, "plants": {}}
     scatter = {}
     for kind in Plant.KINDS:
         plant = Plant(config, kind)
         comparison = compare_with_reference(plant, cases)
         summary = error_summary(comparison["plant"], comparison["reference"])
-        summary["within_tolerance"] = bool(summary["exit_mach_max_abs_error"] <= tolerance)
+        summary["within_tolerance"] = bool(
+            summary["exit_mach_max_abs_error"] <= tolerance
+            and summary["x_choke_max_abs_error"] <= X_CHOKE_TOLERANCE)
         inlet = plant.inlet(cases["altitude_km"], cases["mach"])
         residuals = conservation_residuals(plant, inlet, cases["currents"])
         summary["mass_flux_max_rel_deviation"] = float(residuals["mass_flux"].max())
@@ -311,7 +316,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the stage; exit status 1 if the plant misses the tolerance or a choke flag."""
+    """Run the stage; exit status 1 if the plant misses a tolerance or a choke flag."""
     from .plots.plant import validation_figure   # plotting stays out of the import path
 
     start = time.perf_counter()
