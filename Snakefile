@@ -14,6 +14,8 @@ validate(config, "workflow/schemas/config.schema.yaml")
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/plant.smk"
+include: "workflow/rules/offline.smk"
+include: "workflow/rules/online.smk"
 
 
 # Cheap rules run on the submit host under a cluster profile; figure rules join later.
@@ -25,3 +27,6 @@ rule all:
     input:
         rules.plant_validation.output.metrics,
         rules.plant_validation.output.figure,
+        rules.optimum.output.metrics,
+        rules.q_init.output.metrics,
+        expand(rules.online.output.metrics, case=CASES),

@@ -1,7 +1,7 @@
 """Exact gradient of a pass's cost J (Eq. 3) with respect to its beam currents.
 
 Method: a discrete adjoint of the plant's own RK4 scheme with the step sequence frozen.
-The forward sweep repeats ``plant._propagate`` step for step (same ``_step_size``,
+The forward sweep repeats ``plant._propagate`` step for step (same ``_group_step``,
 ``_rk4``, ``_flowing`` and bisection, so it returns the plant's J to the last bit) and
 records the state at the start of every step, the step length h and the group. The
 backward sweep carries the adjoint lambda = dJ/dy from the exit to the inlet through the
@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from .plant import (_B2, _GAMMA, _ION, _K, _LG, _Q1, _QB, _R1AG2, _SIGMA, _TOL, _FAST, Plant,
-                    _flowing, _rk4, _step_size, rhs)
+                    _flowing, _group_step, _rk4, rhs)
 
 MAX_STEPS = 60_000
 """Steps recorded per pass; the plant takes ~1,000-6,000 (more only near choking)."""
@@ -170,7 +170,7 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
                 out[4] = -1.0
                 return
             k1 = rhs(y[0], y[1], y[2], y[3], j, beta, c)
-            h = min(_step_size(y, k1, j, beta, c), length - x)
+            h = _group_step(y, k1, j, beta, c, length - x)
             y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, h)
             for i in range(5):
                 ys[n_steps, i] = y[i]

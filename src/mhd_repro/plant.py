@@ -103,56 +103,85 @@ def _step_size(y, k1, j, beta, c):
     return h
 
 
+@numba.njit(cache=True, fastmath=_FAST)
+def _group_step(y, k1, j, beta, c, remaining):
+    """The step inside a group: never past its end, and leaving no sliver before it (a
+    step that would stop within a quarter step of the boundary goes to the boundary)."""
+    h = _step_size(y, k1, j, beta, c)
+    if h >= remaining or remaining - h < 0.25 * h:
+        return remaining
+    return h
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
+    """Integrate pass b from w0[b] over the groups of currents[b] (see ``_propagate``)."""
+    groups = currents.shape[1]
+    y = (w0[b, 0], w0[b, 1], w0[b, 2], w0[b, 3], 0.0)
+    for i in range(5):
+        states[b, 0, i] = y[i]
+    choked[b] = False
+    n_steps = 0
+    for g in range(groups):
+        j = currents[b, g]
+        x = 0.0
+        length = c[_LG]
+        while x < length:
+            k1 = rhs(y[0], y[1], y[2], y[3], j, beta[b], c)
+            h = _group_step(y, k1, j, beta[b], c, length - x)
+            y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, h)
+            n_steps += 1
+            if not _flowing(y_new, c):
+                lo, hi = 0.0, h
+                while hi - lo > c[_TOL]:
+                    mid = 0.5 * (lo + hi)
+                    trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, mid)
+                    if _flowing(trial, c):
+                        lo = mid
+                        y_new = trial
+                    else:
+                        hi = mid
+                if lo == 0.0:
+                    y_new = y
+                choked[b] = True
+                x_choke[b] = g * length + x + lo
+                for i in range(5):
+                    choke_state[b, i] = y_new[i]
+                break
+            y = y_new
+            x = length if h == length - x else x + h
+        if choked[b]:
+            for gg in range(g + 1, groups + 1):
+                for i in range(5):
+                    states[b, gg, i] = np.nan
+            break
+        for i in range(5):
+            states[b, g + 1, i] = y[i]
+    steps[b] = n_steps
+
+
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
 def _propagate(w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
-    """Integrate each pass b from w0[b] over the groups of currents[b].
+    """Integrate each pass b from w0[b] over the groups of currents[b], in parallel.
 
     states (batch, groups + 1, 5) receives [rho, v, P, n_e, J] at every group boundary
     (NaN past a choke); choke_state (batch, 5) the state where M reached M_choke.
     """
-    batch, groups = currents.shape
-    for b in numba.prange(batch):
-        y = (w0[b, 0], w0[b, 1], w0[b, 2], w0[b, 3], 0.0)
-        for i in range(5):
-            states[b, 0, i] = y[i]
-        choked[b] = False
-        n_steps = 0
-        for g in range(groups):
-            j = currents[b, g]
-            x = 0.0
-            length = c[_LG]
-            while x < length:
-                k1 = rhs(y[0], y[1], y[2], y[3], j, beta[b], c)
-                h = min(_step_size(y, k1, j, beta[b], c), length - x)
-                y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, h)
-                n_steps += 1
-                if not _flowing(y_new, c):
-                    lo, hi = 0.0, h
-                    while hi - lo > c[_TOL]:
-                        mid = 0.5 * (lo + hi)
-                        trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, mid)
-                        if _flowing(trial, c):
-                            lo = mid
-                            y_new = trial
-                        else:
-                            hi = mid
-                    if lo == 0.0:
-                        y_new = y
-                    choked[b] = True
-                    x_choke[b] = g * length + x + lo
-                    for i in range(5):
-                        choke_state[b, i] = y_new[i]
-                    break
-                y = y_new
-                x = length if h == length - x else x + h
-            if choked[b]:
-                for gg in range(g + 1, groups + 1):
-                    for i in range(5):
-                        states[b, gg, i] = np.nan
-                break
-            for i in range(5):
-                states[b, g + 1, i] = y[i]
-        steps[b] = n_steps
+    for b in numba.prange(currents.shape[0]):
+        _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps)
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def _propagate_serial(w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
+    """``_propagate`` on the calling thread: a small batch (the on-line phase flies one
+    pass per time step) would wait longer for sleeping worker threads (~8 ms on a loaded
+    machine) than it takes to integrate (~0.2 ms)."""
+    for b in range(currents.shape[0]):
+        _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps)
+
+
+SERIAL_BATCH = 32
+"""Batches smaller than this run on the calling thread."""
 
 
 def mach_number(w: np.ndarray, gamma: float) -> np.ndarray:
@@ -293,8 +322,9 @@ class Plant:
         x_choke = np.full(batch, np.nan)
         choke_state = np.full((batch, 5), np.nan)
         steps = np.zeros(batch, np.int64)
-        _propagate(state, currents, np.full(batch, self.beta), self.constants,
-                   states, choked, x_choke, choke_state, steps)
+        kernel = _propagate_serial if batch < SERIAL_BATCH else _propagate
+        kernel(state, currents, np.full(batch, self.beta), self.constants,
+               states, choked, x_choke, choke_state, steps)
         return Segment(states[..., :4], states[..., 4], choked, x_choke,
                        choke_state[:, :4], choke_state[:, 4], steps)
 

@@ -25,3 +25,49 @@ rule optimum:
     shell:
         "NUMBA_NUM_THREADS={threads} python -m mhd_repro optimum "
         "--config {params.config_file} --out-dir {params.out_dir} > {log} 2>&1"
+
+
+rule offline_design:
+    message:
+        "Off-line design on the nominal model: section predictors, controllers 4..1 by "
+        "predictive control + DP, V* networks"
+    input:
+        code=code("offline", "closed_loop", "fitting", "flight", "networks", "plant",
+                  "atmosphere", "config", "constants"),
+        validation=rules.plant_validation.output.metrics,
+    output:
+        design="results/offline/design.pt",
+        metrics="results/offline/design_metrics.json",
+    params:
+        config_file=CONFIG_FILE,
+        out_dir=lambda wildcards, output: Path(output.metrics).parent,
+        values=sections(*PLANT_SECTIONS, "seed", "envelope", "offline", "verification"),
+    log:
+        "logs/offline/design.log",
+    benchmark:
+        "benchmarks/offline/design.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro offline --config {params.config_file} "
+        "--out-dir {params.out_dir} > {log} 2>&1"
+
+
+rule q_init:
+    message:
+        "Q-network initialisation from the design (Eq. 7)"
+    input:
+        code=code("qinit", "offline", "closed_loop", "fitting", "networks", "plant", "config"),
+        design=rules.offline_design.output.design,
+    output:
+        q_networks="results/offline/q_networks.pt",
+        metrics="results/offline/qinit_metrics.json",
+    params:
+        config_file=CONFIG_FILE,
+        out_dir=lambda wildcards, output: Path(output.metrics).parent,
+        values=sections(*PLANT_SECTIONS, "seed", "envelope", "offline", "exploration"),
+    log:
+        "logs/offline/qinit.log",
+    benchmark:
+        "benchmarks/offline/qinit.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro qinit --config {params.config_file} "
+        "--design {input.design} --out-dir {params.out_dir} > {log} 2>&1"

@@ -34,5 +34,5 @@ rule online:
     shell:
         "NUMBA_NUM_THREADS=1 python -m mhd_repro online {wildcards.case} "
         "--config {params.config_file} --design {input.design} "
-        "--q-networks {input.q_networks} --optimum {input.optimum} "
+        "--q-networks {input.q_networks} --optimum-dir $(dirname {input.optimum}) "
         "--out-dir {params.out_dir} > {log} 2>&1"

@@ -224,11 +224,23 @@ def make_learner(config: Config, case: str, design: Path, q_networks: Path, step
                    rng, steps)
 
 
+def report_profile(plant: Plant, currents: np.ndarray, altitude_km: float, mach: float
+                   ) -> dict:
+    """Mach number and beam current along the channel for one current profile (Figs. 5, 7, 9)."""
+    r = plant.fly(altitude_km, mach, currents[None], profiles=True)
+    return {"x": r.x.tolist(), "mach": mach_number(r.profiles[0], plant.gamma).tolist(),
+            "current": currents.tolist(), "exit_mach": float(r.exit_mach[0]),
+            "cost": float(r.cost[0])}
+
+
 def finish(learner: Learner) -> dict:
     """Close the run: final verification and the metrics of spec section 6."""
     learner.verify()
     final = learner.check_points()
     alt, mach = verification_points(learner.config)
+    k = report_index(learner.config)
+    profiles = {name: report_profile(learner.plant, check["rollout"].currents[k], alt[k], mach[k])
+                for name, check in (("before", learner.initial), ("after", final))}
     return {
         "case": learner.case, "steps": learner.step, "step_limit": learner.step_limit,
         "seed": learner.config.seed,
@@ -239,9 +251,9 @@ def finish(learner: Learner) -> dict:
                    "mean_cost": learner.initial["mean_cost"]},
         "after": {"report_exit_mach": final["report_exit_mach"],
                   "exit_mach": final["exit_mach"].tolist(), "cost": final["cost"].tolist(),
-                  "mean_cost": final["mean_cost"],
-                  "currents_report_point": final["rollout"].currents[
-                      report_index(learner.config)].tolist()},
+                  "mean_cost": final["mean_cost"]},
+        "report_point": {"altitude_km": float(alt[k]), "mach": float(mach[k]),
+                         "profiles": profiles},
         "improvements": learner.improvements,
         "seconds": round(time.time() - learner.started, 1),
         "choked_episodes": int(sum(r["choked"] for r in learner.flight_log)),

@@ -17,7 +17,8 @@ import torch
 
 from ..config import load_config
 from . import bootstrapped, sequential, simultaneous
-from .common import finish, make_learner
+from ..optimum import load_optimum
+from .common import finish, make_learner, report_profile
 
 CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
 """Case name -> algorithm module (Cases 1, 2, 3 of Sec. V)."""
@@ -27,8 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("case", choices=list(CASES), help="update algorithm (Cases 1-3)")
     parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
     parser.add_argument("--q-networks", type=Path, default=Path("results/offline/q_networks.pt"))
-    parser.add_argument("--optimum", type=Path, default=None,
-                        help="optimum.json of the off-line stage, for the gap to optimal")
+    parser.add_argument("--optimum-dir", type=Path, default=None,
+                        help="where the optimum stage wrote optimum.json and "
+                             "optimum_currents.csv (for the gap to optimal)")
     parser.add_argument("--out-dir", type=Path, default=None,
                         help="default results/online/<case>")
 
@@ -47,12 +49,17 @@ def run(args) -> int:
                            module.steps(config), step_limit)
     module.learn(learner)
     metrics = finish(learner)
-    if args.optimum is not None:
-        optimum = json.loads(Path(args.optimum).read_text())["actual"]
-        metrics["optimum"] = {"mean_cost": optimum["mean_cost"],
-                              "report_exit_mach": optimum["report_exit_mach"]}
+    if args.optimum_dir is not None:
+        optimum = load_optimum(args.optimum_dir)
+        rp = metrics["report_point"]
+        currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
+        rp["profiles"]["optimum"] = report_profile(learner.plant, currents, rp["altitude_km"],
+                                                   rp["mach"])
+        mean = optimum.metrics["plants"]["actual"]["mean_cost"]
+        metrics["optimum"] = {"mean_cost": mean,
+                              "report_exit_mach": rp["profiles"]["optimum"]["exit_mach"]}
         metrics["gap_closed"] = gap_closed(metrics["before"]["mean_cost"],
-                                           metrics["after"]["mean_cost"], optimum["mean_cost"])
+                                           metrics["after"]["mean_cost"], mean)
     out = args.out_dir or Path("results/online") / args.case
     out.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(learner.verification).to_csv(out / "verification.csv", index=False)
