@@ -330,9 +330,13 @@ def run(args) -> int:
     rp = config.raw["verification"]["report_point"]
     pts = metrics["points"]
     k = report_index(config)
-    metrics["report_point"] = {"altitude_km": rp["altitude_km"], "mach": rp["mach"],
-                               "exit_mach_nominal": pts["nominal"]["exit_mach"][k],
-                               "exit_mach_actual": pts["actual"]["exit_mach"][k]}
+    metrics["report_point"] = {
+        "altitude_km": rp["altitude_km"], "mach": rp["mach"],
+        "exit_mach_nominal": pts["nominal"]["exit_mach"][k],
+        "exit_mach_actual": pts["actual"]["exit_mach"][k],
+        "profiles": {kind: Plant(config, kind).profile(rp["altitude_km"], rp["mach"],
+                                                       np.array(pts[kind]["currents"][k]))
+                     for kind in Plant.KINDS}}
     metrics["seconds"] = round(time.time() - t0, 1)
     (args.out_dir / "design_metrics.json").write_text(json.dumps(metrics, indent=2))
     log(f"offline: design at ({rp['altitude_km']} km, M {rp['mach']}): exit Mach "

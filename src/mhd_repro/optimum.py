@@ -349,6 +349,18 @@ def load_optimum(out_dir: str | Path) -> Optimum:
                    pd.read_csv(out_dir / "optimum_currents.csv"))
 
 
+def report_point_profiles(config: Config, optimum: Optimum) -> dict:
+    """Mach and current along the channel at the report point (30 km, M 8): each plant's
+    optimum, and the nominal optimum flown on the actual plant (the figures read these)."""
+    rp = config.raw["verification"]["report_point"]
+    alt, mach = rp["altitude_km"], rp["mach"]
+    actual = Plant(config, "actual")
+    profiles = {kind: Plant(config, kind).profile(alt, mach, optimum.profile(kind, alt, mach))
+                for kind in Plant.KINDS}
+    profiles["nominal_on_actual"] = actual.profile(alt, mach, optimum.profile("nominal", alt, mach))
+    return {"altitude_km": alt, "mach": mach, "profiles": profiles}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mhd-repro optimum``."""
     parser.add_argument("--config", type=Path, default=None, metavar="PATH",
@@ -362,6 +374,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     start = time.perf_counter()
     metrics, table = solve_optima(config)
+    metrics["report_point"] = report_point_profiles(config, Optimum(metrics, table))
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "optimum.json").write_text(json.dumps(metrics, indent=2) + "\n")
     table.to_csv(args.out_dir / "optimum_currents.csv", index=False)

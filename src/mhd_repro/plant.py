@@ -408,3 +408,16 @@ class Plant:
         if len(inlet) == 1 and len(currents) > 1:
             inlet = np.repeat(inlet, len(currents), axis=0)
         return self.run(inlet, currents, profiles)
+
+    def profile(self, altitude_km: float, mach: float, currents: np.ndarray) -> dict:
+        """Mach number along the channel for one current profile, as plain lists (the
+        figures of the Mach and current profiles read these from the stages' metrics).
+
+        Returns {"x": (groups + 1,) m, "mach": (groups + 1,), "current": (groups,) A/m^2,
+        "exit_mach", "cost"}; Mach is NaN past a choke.
+        """
+        currents = np.asarray(currents, float)
+        r = self.fly(altitude_km, mach, currents[None], profiles=True)
+        return {"x": r.x.tolist(), "mach": mach_number(r.profiles[0], self.gamma).tolist(),
+                "current": currents.tolist(), "exit_mach": float(r.exit_mach[0]),
+                "cost": float(r.cost[0])}

@@ -224,22 +224,13 @@ def make_learner(config: Config, case: str, design: Path, q_networks: Path, step
                    rng, steps)
 
 
-def report_profile(plant: Plant, currents: np.ndarray, altitude_km: float, mach: float
-                   ) -> dict:
-    """Mach number and beam current along the channel for one current profile (Figs. 5, 7, 9)."""
-    r = plant.fly(altitude_km, mach, currents[None], profiles=True)
-    return {"x": r.x.tolist(), "mach": mach_number(r.profiles[0], plant.gamma).tolist(),
-            "current": currents.tolist(), "exit_mach": float(r.exit_mach[0]),
-            "cost": float(r.cost[0])}
-
-
 def finish(learner: Learner) -> dict:
     """Close the run: final verification and the metrics of spec section 6."""
     learner.verify()
     final = learner.check_points()
     alt, mach = verification_points(learner.config)
     k = report_index(learner.config)
-    profiles = {name: report_profile(learner.plant, check["rollout"].currents[k], alt[k], mach[k])
+    profiles = {name: learner.plant.profile(alt[k], mach[k], check["rollout"].currents[k])
                 for name, check in (("before", learner.initial), ("after", final))}
     return {
         "case": learner.case, "steps": learner.step, "step_limit": learner.step_limit,

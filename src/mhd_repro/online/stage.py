@@ -18,7 +18,7 @@ import torch
 from ..config import load_config
 from . import bootstrapped, sequential, simultaneous
 from ..optimum import load_optimum
-from .common import finish, make_learner, report_profile
+from .common import finish, make_learner
 
 CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
 """Case name -> algorithm module (Cases 1, 2, 3 of Sec. V)."""
@@ -53,8 +53,8 @@ def run(args) -> int:
         optimum = load_optimum(args.optimum_dir)
         rp = metrics["report_point"]
         currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
-        rp["profiles"]["optimum"] = report_profile(learner.plant, currents, rp["altitude_km"],
-                                                   rp["mach"])
+        rp["profiles"]["optimum"] = learner.plant.profile(rp["altitude_km"], rp["mach"],
+                                                          currents)
         mean = optimum.metrics["plants"]["actual"]["mean_cost"]
         metrics["optimum"] = {"mean_cost": mean,
                               "report_exit_mach": rp["profiles"]["optimum"]["exit_mach"]}
