@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mhd_repro.config import from_mapping, load_config
-from mhd_repro.plant import Plant, mach_number
+from mhd_repro.plant import Plant
 from mhd_repro.validation import conservation_residuals, random_profiles
 
 CONFIG = load_config()

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 
 import numba
@@ -175,15 +174,3 @@ def run(args: argparse.Namespace) -> int:
                        latency_repeats=args.latency_repeats)
     print(json.dumps(result, indent=2) if args.json else format_table(result))
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mhd_repro.bench``: the benchmark without the package CLI."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=None, help="config YAML (default config/config.yaml)")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

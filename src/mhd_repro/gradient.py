@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .plant import (_B2, _GAMMA, _ION, _K, _LG, _Q1, _QB, _R1AG2, _SIGMA, _TOL, _FAST, Plant,
-                    _flowing, _group_step, _rk4, rhs)
+from .plant import (_B2, _GAMMA, _ION, _K, _LG, _Q1, _QB, _R1AG2, _SIGMA, _FAST, Plant,
+                    _choke_step, _flowing, _group_step, _rk4, rhs)
 
 MAX_STEPS = 60_000
 """Steps recorded per pass; the plant takes ~1,000-6,000 (more only near choking)."""
@@ -178,17 +178,7 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
             hs[n_steps] = h
             n_steps += 1
             if not _flowing(y_new, c):
-                lo, hi = 0.0, h
-                while hi - lo > c[_TOL]:
-                    mid = 0.5 * (lo + hi)
-                    trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, mid)
-                    if _flowing(trial, c):
-                        lo = mid
-                        y_new = trial
-                    else:
-                        hi = mid
-                if lo == 0.0:
-                    y_new = y
+                lo, y_new = _choke_step(y, k1, j, beta, c, h)
                 hs[n_steps - 1] = lo       # the last step is the partial one to the choke
                 choked = True
                 x_choke = g * length + x + lo

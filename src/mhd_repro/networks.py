@@ -19,6 +19,11 @@ N_BASIS = 5
 """N, Gaussian basis functions per section (spec section 4)."""
 
 
+def tensor(x) -> torch.Tensor:
+    """An array (or nested lists) as a float64 tensor."""
+    return torch.as_tensor(np.ascontiguousarray(x), dtype=DTYPE)
+
+
 def state_features(w: torch.Tensor) -> torch.Tensor:
     """(batch, 4) w -> (batch, 4) [log rho, v, log P, log n_e]."""
     return torch.stack([torch.log(w[:, 0]), w[:, 1], torch.log(w[:, 2]), torch.log(w[:, 3])], 1)

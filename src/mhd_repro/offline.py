@@ -36,7 +36,8 @@ from .closed_loop import policy_log_alpha, rollout, section_currents
 from .config import Config, load_config
 from .fitting import minimise, split
 from .flight import report_index, verification_points
-from .networks import DTYPE, Controller, SectionPredictor, ValueNetwork, gaussian_basis
+from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
+                       state_features, tensor as t)
 from .plant import Plant, mach_number
 
 
@@ -111,10 +112,6 @@ def fly_fixed(plant: Plant, inlet: np.ndarray, log_alpha: np.ndarray) -> np.ndar
     return states
 
 
-def t(x: np.ndarray) -> torch.Tensor:
-    return torch.as_tensor(np.ascontiguousarray(x), dtype=DTYPE)
-
-
 # --- the design -------------------------------------------------------------------------
 @dataclass
 class Design:
@@ -127,7 +124,6 @@ class Design:
 def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, generator,
                   refit_statistics: bool) -> dict:
     """Fit predictor i on samples; returns held-out errors against a mean-increment baseline."""
-    from .networks import state_features
     w, z, w_next, u = t(w), t(z), t(w_next), t(u)
     inc = state_features(w_next) - state_features(w)
     if refit_statistics:
@@ -178,7 +174,6 @@ def design_controller(controller: Controller, predictor: SectionPredictor, value
 
 def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
     """Fit V*(i) to achieved costs-to-go; returns the held-out RMS in cost units."""
-    from .networks import state_features
     w, cost = t(w), t(cost)
     value.features.fit(state_features(w))
     value.target.fit(cost[:, None])
@@ -230,7 +225,6 @@ def run_design(config: Config) -> Design:
             if sweep == 0:
                 centre = baseline[rows, i]
                 controller = controllers[i]
-                from .networks import state_features
                 controller.features.fit(state_features(t(w)))
                 minimise(lambda: ((controller.log_alpha(t(w)) - t(centre)) ** 2).mean(),
                          controller.net.parameters(), settings["fit_iterations"])

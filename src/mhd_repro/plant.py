@@ -114,6 +114,25 @@ def _group_step(y, k1, j, beta, c, remaining):
 
 
 @numba.njit(cache=True, fastmath=_FAST)
+def _choke_step(y, k1, j, beta, c, h):
+    """The step of length h from y crossed M_choke: bisect its length to the crossing.
+
+    Returns (length, state there); the state is y itself if even the shortest trial chokes.
+    """
+    lo, hi = 0.0, h
+    y_new = y
+    while hi - lo > c[_TOL]:
+        mid = 0.5 * (lo + hi)
+        trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, mid)
+        if _flowing(trial, c):
+            lo = mid
+            y_new = trial
+        else:
+            hi = mid
+    return lo, y_new
+
+
+@numba.njit(cache=True, fastmath=_FAST)
 def _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
     """Integrate pass b from w0[b] over the groups of currents[b] (see ``_propagate``)."""
     groups = currents.shape[1]
@@ -132,17 +151,7 @@ def _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_sta
             y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, h)
             n_steps += 1
             if not _flowing(y_new, c):
-                lo, hi = 0.0, h
-                while hi - lo > c[_TOL]:
-                    mid = 0.5 * (lo + hi)
-                    trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, mid)
-                    if _flowing(trial, c):
-                        lo = mid
-                        y_new = trial
-                    else:
-                        hi = mid
-                if lo == 0.0:
-                    y_new = y
+                lo, y_new = _choke_step(y, k1, j, beta[b], c, h)
                 choked[b] = True
                 x_choke[b] = g * length + x + lo
                 for i in range(5):

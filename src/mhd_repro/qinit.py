@@ -20,8 +20,8 @@ import torch
 from .closed_loop import policy_log_alpha, rollout, section_currents
 from .config import Config, load_config
 from .fitting import minimise, split
-from .networks import QNetwork, state_features
-from .offline import load_design, log, sample_inlets, t
+from .networks import QNetwork, state_features, tensor as t
+from .offline import load_design, log, sample_inlets
 from .plant import Plant
 
 

@@ -329,15 +329,3 @@ def run(args: argparse.Namespace) -> int:
     validation_figure(figure_data, args.figure)
     log(f"wrote {args.json_out} and {args.figure} in {metrics['wall_time_s']:.1f} s")
     return 0 if metrics["within_tolerance"] and metrics["choke_disagreements"] == 0 else 1
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mhd_repro.validation``: the stage without the package CLI."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=None, help="config YAML (default config/config.yaml)")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

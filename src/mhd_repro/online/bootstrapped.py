@@ -22,8 +22,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .common import Learner, Sample, monte_carlo_samples, period_states, t
 from ..closed_loop import policy_log_alpha
+from ..networks import tensor as t
+from .common import Learner, Sample, monte_carlo_samples, period_states
 
 
 def steps(config) -> int:

@@ -8,7 +8,6 @@ Everything runs on the actual plant; the networks start from the off-line design
 from __future__ import annotations
 
 import copy
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ from ..config import Config
 from ..flight import exploration_offset, flight, report_index, verification_points
 from ..levenberg_marquardt import (Damping, flat_parameters, functional, lm_fit, lm_step,
                                    set_flat_parameters)
-from ..networks import DTYPE, Controller, QNetwork, state_features
+from ..networks import Controller, QNetwork, state_features, tensor as t
 from ..offline import load_design
 from ..plant import Plant, mach_number
 from ..qinit import load_q_networks
@@ -38,10 +37,6 @@ class Sample:
     """(N,) log alpha_i applied."""
     target: float
     """Cost-to-go target from sensor i."""
-
-
-def t(x) -> torch.Tensor:
-    return torch.as_tensor(np.asarray(x), dtype=DTYPE)
 
 
 def monte_carlo_samples(episode: Rollout, explored: int) -> dict[int, Sample]:
@@ -254,7 +249,3 @@ def finish(learner: Learner) -> dict:
 def period_states(samples: list[Sample]) -> np.ndarray:
     """(m, 4) the states of an evaluation period's samples (for the improvement step)."""
     return np.stack([s.state for s in samples])
-
-
-def isfinite(x: float) -> bool:
-    return math.isfinite(x)
