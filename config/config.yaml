@@ -63,6 +63,7 @@ validation:                    # the plant validation stage
   grid_mach: [7.2, 8.0, 8.8]
   plot_current: 11.0           # A/m^2, the "sensible current" of the profile figure
   mach_tolerance: 1.0e-4       # spec: exit Mach within 1e-4 of the solve_ivp reference
+  x_choke_tolerance: 1.0e-3    # m, spec section 3: the choke located to 1e-3 m
 
 offline:                       # spec section 5: predictive control + DP on the nominal model
   states_per_sensor: 3000      # inlet samples over the envelope, propagated to each sensor

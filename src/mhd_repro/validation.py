@@ -48,9 +48,6 @@ CONVERGENCE_REFERENCE = {"method": "Radau", "rtol": 1e-10}
 default LSODA at 1e-10 is off by up to ~3e-9, which would floor the refined levels."""
 
 
-X_CHOKE_TOLERANCE = 1e-3
-"""m: the choke crossing must be located to this (spec section 3). Not in the config yet."""
-
 PROFILE_GROUPS = 1500
 """Sampling of the profile figure: every 2 mm (the current there is uniform)."""
 
@@ -255,9 +252,10 @@ def validate(config: Config) -> tuple[dict, dict]:
     rng = np.random.default_rng(config.seed)
     cases = validation_cases(config, rng)
     tolerance = config.raw["validation"]["mach_tolerance"]
+    x_tolerance = config.raw["validation"]["x_choke_tolerance"]
     log(f"validation grid: {len(cases['mach'])} cases per plant")
     metrics = {"cases_per_plant": int(len(cases["mach"])), "mach_tolerance": tolerance,
-               "x_choke_tolerance_m": X_CHOKE_TOLERANCE, "plants": {}}
+               "x_choke_tolerance_m": x_tolerance, "plants": {}}
     scatter = {}
     for kind in Plant.KINDS:
         plant = Plant(config, kind)
@@ -265,7 +263,7 @@ def validate(config: Config) -> tuple[dict, dict]:
         summary = error_summary(comparison["plant"], comparison["reference"])
         summary["within_tolerance"] = bool(
             summary["exit_mach_max_abs_error"] <= tolerance
-            and summary["x_choke_max_abs_error"] <= X_CHOKE_TOLERANCE)
+            and summary["x_choke_max_abs_error"] <= x_tolerance)
         inlet = plant.inlet(cases["altitude_km"], cases["mach"])
         residuals = conservation_residuals(plant, inlet, cases["currents"])
         summary["mass_flux_max_rel_deviation"] = float(residuals["mass_flux"].max())

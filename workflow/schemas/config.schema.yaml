@@ -84,7 +84,7 @@ properties:
       choke_tolerance: {$ref: "#/definitions/positive"}
   validation:
     type: object
-    required: [currents, random_profiles, grid_altitude_km, grid_mach, plot_current, mach_tolerance]
+    required: [currents, random_profiles, grid_altitude_km, grid_mach, plot_current, mach_tolerance, x_choke_tolerance]
     properties:
       currents: {type: array, items: {$ref: "#/definitions/nonnegative"}, minItems: 1}
       random_profiles: {type: integer, minimum: 0}
@@ -92,6 +92,7 @@ properties:
       grid_mach: {type: array, items: {type: number, exclusiveMinimum: 1}, minItems: 1}
       plot_current: {$ref: "#/definitions/nonnegative"}
       mach_tolerance: {$ref: "#/definitions/positive"}
+      x_choke_tolerance: {$ref: "#/definitions/positive"}
   offline:
     type: object
     required: [states_per_sensor, perturbation, predictor_spread, design_rounds, design_sweeps, fit_iterations, design_iterations, held_out, baseline_currents, q_samples_per_sensor]
