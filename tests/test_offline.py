@@ -76,3 +76,17 @@ def test_q_networks_fit_equation_7(small_offline):
         with torch.no_grad():
             pred = q_nets[i](torch.as_tensor(w), torch.as_tensor(z)).numpy()
         assert np.sqrt(np.mean((pred - q) ** 2)) < 0.25 * np.std(q) + 0.05
+
+
+def test_design_is_within_0_05_of_the_nominal_optimum_at_every_point():
+    """The committed results (reproduced by the workflow regression test): the DP design
+    on the nominal model against the direct optimum of its 100 currents. Measured: the
+    design is 0.002-0.011 above the optimum; 0.05 is ~1% of |J|."""
+    import json
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "results" / "offline"
+    design = json.loads((root / "design_metrics.json").read_text())["points"]["nominal"]
+    optimum = json.loads((root / "optimum.json").read_text())["plants"]["nominal"]["points"]
+    gap = np.array(design["cost"]) - np.array([p["cost"] for p in optimum])
+    assert np.all(gap >= -1e-6)              # nothing beats the optimum
+    assert np.all(gap < 0.05), gap
