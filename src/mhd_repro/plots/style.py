@@ -1,0 +1,74 @@
+"""The look shared by the result figures (Figs. 4-9 and the off-line design figure).
+
+One place for sizes, colours and labels, so that the six case figures and the off-line
+figure read as one family and a restyle is one edit (which, being a code input of every
+figure rule, reruns the figures and nothing else).
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+
+RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8,
+      "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.5, "savefig.dpi": 130}
+"""Matplotlib settings of every result figure."""
+
+CASE_TITLES = {
+    "simultaneous": ("Case 1", "simultaneous all-sensor update", 4, 5),
+    "sequential": ("Case 2", "one sensor at a time, backward", 6, 7),
+    "bootstrapped": ("Case 3", "mixed Monte Carlo-bootstrapped", 8, 9),
+}
+"""Case -> (paper's name, update algorithm of Sec. V, Q figure, profile figure)."""
+
+SENSORS = (1, 2, 3, 4)
+"""Sensors i whose controller and Q network learn; each starts section i (sensor 5 only
+reads the exit). The channel's x splits into len(SENSORS) equal sections."""
+
+SENSOR_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
+"""Colour of sensor i = 1..4 (improvement markers of Cases 2 and 3 use them too)."""
+
+STAGE_STYLES = {
+    "before": {"color": "tab:red", "ls": "--", "label": "before (off-line design)"},
+    "after": {"color": "tab:blue", "ls": "-", "label": "after on-line learning"},
+    "optimum": {"color": "0.25", "ls": ":", "label": "actual plant's optimum"},
+}
+"""Line style of each profile in Figs. 5, 7, 9."""
+
+LABELS = {
+    "x": "position along the channel x (m)",
+    "mach": "Mach number M",
+    "current": r"e-beam current density $j_b$ (A/m$^2$)",
+    "step": r"time step $T_k$ (one pass per step)",
+    "q": "average Q (9 verification points)",
+}
+"""Axis labels, with units."""
+
+
+@contextmanager
+def figure_style():
+    """Apply :data:`RC` inside the block only (tests and other figures keep theirs)."""
+    with plt.rc_context(RC):
+        yield
+
+
+def case_title(case: str) -> tuple[str, str, int, int]:
+    """``(name, algorithm, Q figure, profile figure)`` of a case; ValueError if unknown."""
+    try:
+        return CASE_TITLES[case]
+    except KeyError:
+        raise ValueError(f"unknown case {case!r}; expected one of {list(CASE_TITLES)}") from None
+
+
+def save(fig, path: str | Path) -> Path:
+    """Write ``fig`` as PNG (parent directory created) and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
