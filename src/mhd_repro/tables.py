@@ -1,0 +1,189 @@
+"""The paper's tables from saved results: Table I (cost weights) and the results table.
+
+Both are written as CSV (for machines: ``results/tables/*.csv``) and as Markdown (for the
+README: ``results/tables/*.md``). Every number comes from the config or from the on-line
+stage's ``metrics.json``; only the paper's own values are constants here, because they
+are what the reproduction is compared with, not results of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from .config import Config, load_config
+
+# The paper's Table I: the weights of the cost, Eq. 3.
+PAPER_TABLE_I = {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
+"""Cost weights as printed in the paper's Table I."""
+
+# The paper's Sec. VI: exit Mach at (30 km, M 8.0).
+PAPER_EXIT_MACH_BEFORE = 1.81
+"""Off-line controller on the actual plant (Sec. VI)."""
+PAPER_EXIT_MACH_AFTER = {"simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
+"""After Case 1 (750 steps), Case 2 (1200 steps), Case 3 (775 steps) (Sec. VI)."""
+
+CASES = ("simultaneous", "sequential", "bootstrapped")
+CASE_NAMES = {"simultaneous": "Case 1, simultaneous", "sequential": "Case 2, sequential",
+              "bootstrapped": "Case 3, bootstrapped"}
+
+WEIGHT_MEANING = {
+    "p1": "exit-Mach error (M(x_f) - M_e)^2",
+    "q1": "integral of (Q_beta - P_el)/(rho v): beam power spent minus power extracted, "
+          "per unit mass flow",
+    "r1": "integral of I_b^2: beam current",
+    "r2": "(L - x_choke)/L, only if the flow chokes",
+}
+"""What each weight multiplies in Eq. 3 (the spec's reading of it)."""
+
+
+def table_i(config: Config) -> pd.DataFrame:
+    """Table I: the cost weights the run used, beside the paper's.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``weight``, ``term``, ``value`` (from the config), ``paper``.
+    """
+    rows = [{"weight": name, "term": WEIGHT_MEANING[name],
+             "value": getattr(config.cost, name), "paper": PAPER_TABLE_I[name]}
+            for name in PAPER_TABLE_I]
+    return pd.DataFrame(rows)
+
+
+def results_table(metrics: dict[str, dict], optimum: dict) -> pd.DataFrame:
+    """The results table: exit Mach at the report point and 9-point cost, per stage.
+
+    Parameters
+    ----------
+    metrics : dict
+        Case name -> that case's on-line ``metrics.json`` (all three cases). Their
+        ``before`` entries are the same off-line design on the actual plant.
+    optimum : dict
+        ``optimum.json`` of the optimum stage (the actual plant's optimum at the 9 points).
+
+    Returns
+    -------
+    DataFrame
+        One row for the off-line design (before), one per case (after), one for the
+        actual plant's optimum. Columns: ``stage``, ``steps``, ``exit_mach`` at the report
+        point, ``paper`` (its Sec. VI value), ``difference`` (ours - paper),
+        ``exit_mach_min``, ``exit_mach_max`` (over the 9 points of Eq. 20), ``mean_cost``
+        (9-point mean J),
+        ``gap_closed`` ((J_before - J_after) / (J_before - J_opt)).
+    """
+    missing = [c for c in CASES if c not in metrics]
+    if missing:
+        raise ValueError(f"results table: no metrics for case(s) {missing}")
+    first = metrics[CASES[0]]
+    before = first["before"]
+    for case in CASES[1:]:
+        other = metrics[case]["before"]
+        # One design, one plant: the cases must start from the same point.
+        if abs(other["report_exit_mach"] - before["report_exit_mach"]) > 1e-9:
+            raise ValueError(f"case {case} starts from exit Mach {other['report_exit_mach']} "
+                             f"but {CASES[0]} from {before['report_exit_mach']}")
+    opt = optimum["plants"]["actual"]
+    if abs(first["optimum"]["mean_cost"] - opt["mean_cost"]) > 1e-9:
+        raise ValueError("the on-line metrics were computed against another optimum.json "
+                         f"(mean cost {first['optimum']['mean_cost']} vs {opt['mean_cost']})")
+    rows = [{"stage": "off-line design (before)", "steps": 0,
+             "exit_mach": before["report_exit_mach"], "paper": PAPER_EXIT_MACH_BEFORE,
+             "exit_mach_min": min(before["exit_mach"]), "exit_mach_max": max(before["exit_mach"]),
+             "mean_cost": before["mean_cost"], "gap_closed": 0.0}]
+    for case in CASES:
+        m = metrics[case]
+        rows.append({"stage": CASE_NAMES[case], "steps": m["steps"],
+                     "exit_mach": m["after"]["report_exit_mach"],
+                     "paper": PAPER_EXIT_MACH_AFTER[case],
+                     "exit_mach_min": min(m["after"]["exit_mach"]),
+                     "exit_mach_max": max(m["after"]["exit_mach"]),
+                     "mean_cost": m["after"]["mean_cost"],
+                     "gap_closed": (before["mean_cost"] - m["after"]["mean_cost"])
+                     / (before["mean_cost"] - opt["mean_cost"])})
+    report = first["report_point"]
+    at_report = [p for p in opt["points"] if p["altitude_km"] == report["altitude_km"]
+                 and p["mach"] == report["mach"]]
+    rows.append({"stage": "optimum of the actual plant", "steps": None,
+                 "exit_mach": at_report[0]["exit_mach"], "paper": None,
+                 "exit_mach_min": opt["exit_mach_range"][0],
+                 "exit_mach_max": opt["exit_mach_range"][1],
+                 "mean_cost": opt["mean_cost"], "gap_closed": 1.0})
+    table = pd.DataFrame(rows)
+    table["steps"] = table["steps"].astype("Int64")   # integers, with a gap for the optimum
+    table["difference"] = table["exit_mach"] - table["paper"]
+    return table[["stage", "steps", "exit_mach", "paper", "difference", "exit_mach_min",
+                  "exit_mach_max", "mean_cost", "gap_closed"]]
+
+
+# --- writing ----------------------------------------------------------------------------
+def to_markdown(table: pd.DataFrame, columns: dict[str, tuple[str, str]]) -> str:
+    """A GitHub-flavoured Markdown table (no extra dependency).
+
+    Parameters
+    ----------
+    table : DataFrame
+    columns : dict
+        Column -> (header, format spec such as ``"{:.3f}"``); only these columns, in
+        this order. Missing values (None, NaN) print as "-".
+    """
+    lines = ["| " + " | ".join(h for h, _ in columns.values()) + " |",
+             "|" + "|".join("---" for _ in columns) + "|"]
+    for _, row in table.iterrows():
+        cells = []
+        for col, (_, fmt) in columns.items():
+            value = row[col]
+            cells.append("-" if value is None or pd.isna(value) else fmt.format(value))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+TABLE_I_COLUMNS = {"weight": ("weight", "{}"), "term": ("multiplies, in Eq. 3", "{}"),
+                   "value": ("this run (config)", "{:g}"), "paper": ("paper (Table I)", "{:g}")}
+RESULTS_COLUMNS = {
+    "stage": ("controllers", "{}"), "steps": ("time steps", "{:d}"),
+    "exit_mach": ("exit Mach at (30 km, M 8)", "{:.3f}"), "paper": ("paper (Sec. VI)", "{:.2f}"),
+    "difference": ("difference", "{:+.3f}"), "exit_mach_9_points": ("exit Mach, 9 points", "{}"),
+    "mean_cost": ("9-point mean J", "{:.3f}"), "gap_closed": ("gap to optimum closed", "{:.0%}")}
+"""Markdown header and format of each column."""
+
+
+def write_tables(config: Config, metrics: dict[str, dict], optimum: dict, out_dir: Path
+                 ) -> dict[str, Path]:
+    """Write ``table1_cost_weights`` and ``results`` as ``.csv`` and ``.md`` in ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = results_table(metrics, optimum)
+    shown = results.assign(exit_mach_9_points=[
+        None if pd.isna(lo) else f"{lo:.3f}-{hi:.3f}"
+        for lo, hi in zip(results["exit_mach_min"], results["exit_mach_max"])])
+    written = {}
+    for name, table, markdown in [
+            ("table1_cost_weights", table_i(config), to_markdown(table_i(config), TABLE_I_COLUMNS)),
+            ("results", results, to_markdown(shown, RESULTS_COLUMNS))]:
+        table.to_csv(out_dir / f"{name}.csv", index=False)
+        (out_dir / f"{name}.md").write_text(markdown)
+        written[name] = out_dir / f"{name}.md"
+    return written
+
+
+# --- CLI --------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mhd-repro tables``."""
+    for case in CASES:
+        parser.add_argument(f"--{case}", type=Path, required=True, metavar="JSON",
+                            help=f"results/online/{case}/metrics.json")
+    parser.add_argument("--optimum", type=Path, required=True, metavar="JSON",
+                        help="results/offline/optimum.json")
+    parser.add_argument("--out-dir", type=Path, default=Path("results/tables"), metavar="DIR")
+
+
+def run(args) -> int:
+    config = load_config(args.config)
+    metrics = {case: json.loads(getattr(args, case).read_text()) for case in CASES}
+    optimum = json.loads(args.optimum.read_text())
+    for path in write_tables(config, metrics, optimum, args.out_dir).values():
+        print(f"tables: wrote {path} (and .csv)")
+    return 0
