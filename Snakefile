@@ -16,6 +16,7 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/plant.smk"
 include: "workflow/rules/offline.smk"
 include: "workflow/rules/online.smk"
+include: "workflow/rules/figures.smk"
 
 
 # Cheap rules run on the submit host under a cluster profile; figure rules join later.
@@ -30,3 +31,5 @@ rule all:
         rules.optimum.output.metrics,
         rules.q_init.output.metrics,
         expand(rules.online.output.metrics, case=CASES),
+        FIGURES,
+        TABLES,

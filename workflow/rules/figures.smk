@@ -1,0 +1,130 @@
+# Stage 5: figures and tables, from saved results only (no plant pass, no training), so
+# restyling a figure reruns that figure and nothing upstream. Each rule lists as code
+# inputs only the plotting modules it runs: editing plots/online.py reruns Figs. 4-9,
+# plots/offline.py the off-line figure, tables.py the tables.
+
+# The paper's figure numbers per case (Sec. VI): Q figure, profile figure.
+Q_FIGURES = {"simultaneous": "fig4_case1", "sequential": "fig6_case2",
+             "bootstrapped": "fig8_case3"}
+PROFILE_FIGURES = {"simultaneous": "fig5_case1", "sequential": "fig7_case2",
+                   "bootstrapped": "fig9_case3"}
+CASE_OF_FIGURE = {name: case for figures in (Q_FIGURES, PROFILE_FIGURES)
+                  for case, name in figures.items()}
+
+PLOT_CODE = code("plots.style", "plots.__init__", "config")
+
+FIGURES = (
+    [f"figures/{name}_q.png" for name in Q_FIGURES.values()]
+    + [f"figures/{name}_profiles.png" for name in PROFILE_FIGURES.values()]
+    + ["figures/offline_design.png"]
+)
+TABLES = expand("results/tables/{table}.{ext}", table=["table1_cost_weights", "results"],
+                ext=["csv", "md"])
+
+
+def case_results(name):
+    """Input function: the on-line output ``name`` of the case a figure belongs to."""
+    return lambda wildcards: expand(getattr(rules.online.output, name),
+                                    case=CASE_OF_FIGURE[wildcards.figure])
+
+
+# Cheap: a second or two each, on the submit host under a cluster profile.
+localrules:
+    figure_q,
+    figure_profiles,
+    figure_offline_design,
+    tables,
+
+
+rule figure_q:
+    message:
+        "Figure {wildcards.figure}: average Q per sensor, actual and network, against the "
+        "time step"
+    input:
+        code=PLOT_CODE + code("plots.online", "plots.channel"),
+        metrics=case_results("metrics"),
+        verification=case_results("verification"),
+    output:
+        report("figures/{figure}_q.png", caption="../report/figure_q.rst",
+               category="On-line learning", subcategory="Average Q (Figs. 4, 6, 8)"),
+    wildcard_constraints:
+        figure="|".join(Q_FIGURES.values()),
+    params:
+        case=lambda wildcards: CASE_OF_FIGURE[wildcards.figure],
+    log:
+        "logs/figures/{figure}_q.log",
+    shell:
+        "python -m mhd_repro plot-online q --metrics {input.metrics} "
+        "--verification {input.verification} --out {output} > {log} 2>&1"
+
+
+rule figure_profiles:
+    message:
+        "Figure {wildcards.figure}: Mach number and beam current along the channel at the "
+        "report point, before and after"
+    input:
+        code=PLOT_CODE + code("plots.online", "plots.channel"),
+        metrics=case_results("metrics"),
+    output:
+        report("figures/{figure}_profiles.png", caption="../report/figure_profiles.rst",
+               category="On-line learning", subcategory="Profiles (Figs. 5, 7, 9)"),
+    wildcard_constraints:
+        figure="|".join(PROFILE_FIGURES.values()),
+    params:
+        config_file=CONFIG_FILE,
+        case=lambda wildcards: CASE_OF_FIGURE[wildcards.figure],
+        values=sections("cost"),
+    log:
+        "logs/figures/{figure}_profiles.log",
+    shell:
+        "python -m mhd_repro plot-online profiles --config {params.config_file} "
+        "--metrics {input.metrics} --out {output} > {log} 2>&1"
+
+
+rule figure_offline_design:
+    message:
+        "Figure: off-line design vs. the direct optimum along the channel, both plants"
+    input:
+        code=PLOT_CODE + code("plots.offline", "plots.channel"),
+        design=rules.offline_design.output.metrics,
+        optimum=rules.optimum.output.metrics,
+    output:
+        report("figures/offline_design.png", caption="../report/offline_design.rst",
+               category="Off-line design"),
+    params:
+        config_file=CONFIG_FILE,
+        values=sections("cost"),
+    log:
+        "logs/figures/offline_design.log",
+    shell:
+        "python -m mhd_repro plot-offline --config {params.config_file} "
+        "--design-metrics {input.design} --optimum {input.optimum} --out {output} > {log} 2>&1"
+
+
+rule tables:
+    message:
+        "Tables: Table I (cost weights) and the results table, CSV and Markdown"
+    input:
+        code=code("tables", "config"),
+        simultaneous=expand(rules.online.output.metrics, case="simultaneous"),
+        sequential=expand(rules.online.output.metrics, case="sequential"),
+        bootstrapped=expand(rules.online.output.metrics, case="bootstrapped"),
+        optimum=rules.optimum.output.metrics,
+    output:
+        table_i_csv=report("results/tables/table1_cost_weights.csv",
+                           caption="../report/table_i.rst", category="Tables"),
+        table_i_md="results/tables/table1_cost_weights.md",
+        results_csv=report("results/tables/results.csv", caption="../report/results_table.rst",
+                           category="Tables"),
+        results_md="results/tables/results.md",
+    params:
+        config_file=CONFIG_FILE,
+        out_dir=lambda wildcards, output: Path(output.results_md).parent,
+        values=sections("cost"),
+    log:
+        "logs/figures/tables.log",
+    shell:
+        "python -m mhd_repro tables --config {params.config_file} "
+        "--simultaneous {input.simultaneous} --sequential {input.sequential} "
+        "--bootstrapped {input.bootstrapped} --optimum {input.optimum} "
+        "--out-dir {params.out_dir} > {log} 2>&1"
