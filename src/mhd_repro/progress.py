@@ -28,15 +28,27 @@ class Progress:
         self.total = total if total is not None else getattr(iterable, "__len__", lambda: None)()
         self.stream, self.clock = stream, clock
         self.status = ""
+        self._start: float | None = None
+        self._last = 0.0
 
     def __iter__(self) -> Iterator[T]:
-        start = last = self.clock()
+        self._start = self._last = self.clock()
         for done, item in enumerate(self.iterable, 1):
             yield item
-            now = self.clock()
-            if done == 1 or done == self.total or now - last >= self.every:
-                self.report(done, now - start)
-                last = now
+            self.update(done)
+
+    def update(self, done: int, status: str | None = None) -> None:
+        """Count ``done`` items (and set the status); report if a line is due.
+
+        For loops that are not one iterable, e.g. the on-line phase's nested periods."""
+        now = self.clock()
+        if self._start is None:
+            self._start = self._last = now
+        if status is not None:
+            self.status = status
+        if done == 1 or done == self.total or now - self._last >= self.every:
+            self.report(done, now - self._start)
+            self._last = now
 
     def report(self, done: int, elapsed: float) -> None:
         """Write one progress line now."""

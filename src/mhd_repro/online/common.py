@@ -24,6 +24,7 @@ from ..levenberg_marquardt import (Damping, flat_parameters, functional, lm_fit,
 from ..networks import Controller, QNetwork, state_features, tensor as t
 from ..offline import load_design
 from ..plant import Plant, mach_number
+from ..progress import Progress
 from ..qinit import load_q_networks
 
 
@@ -76,6 +77,7 @@ class Learner:
         self.trajectory = flight(self.config, self.steps, self.rng)
         self.settings = self.config.raw["online"]
         self.initial = self.check_points()
+        self.progress = Progress(range(self.steps), self.steps, f"[{self.case}] step", every=2.0)
 
     @property
     def sections(self) -> int:
@@ -99,7 +101,7 @@ class Learner:
                                 "choked": bool(episode.choked[0]),
                                 "cost": float(episode.cost[0])})
         self.step += 1
-        self._progress(exit_mach)
+        self.progress.update(self.step, f"exit Mach {exit_mach:.3f}")
         return episode, explored
 
     # -- policy evaluation: semi-batch Levenberg-Marquardt ----------------------------
@@ -203,10 +205,6 @@ class Learner:
               f"{check['report_exit_mach']:.3f}, 9-point mean cost {check['mean_cost']:.3f}",
               file=sys.stderr, flush=True)
 
-    def _progress(self, exit_mach: float) -> None:
-        if self.step % 25 == 0 or self.step == self.steps:
-            print(f"[{self.case}] step {self.step}/{self.steps} exit Mach {exit_mach:.3f} "
-                  f"({time.time() - self.started:.0f} s)", file=sys.stderr, flush=True)
 
 
 def make_learner(config: Config, case: str, design: Path, q_networks: Path, steps: int,
