@@ -15,6 +15,8 @@ import argparse
 import json
 from pathlib import Path
 
+from matplotlib.figure import Figure
+
 from ..config import load_config
 from .channel import profile_panels
 from .style import figure_style, plt, save
@@ -53,9 +55,9 @@ def design_profiles(design_metrics: dict, optimum_metrics: dict) -> dict[str, di
                          f"{err}; rerun the design and optimum stages") from None
 
 
-def offline_design_figure(profiles: dict[str, dict], report_point: dict, path: str | Path,
-                          exit_mach_target: float | None = None) -> Path:
-    """Write Mach and current along the channel, design vs optimum, both plants.
+def offline_design_figure(profiles: dict[str, dict], report_point: dict,
+                          exit_mach_target: float | None = None) -> Figure:
+    """Mach and current along the channel, design vs optimum, both plants.
 
     Parameters
     ----------
@@ -65,10 +67,12 @@ def offline_design_figure(profiles: dict[str, dict], report_point: dict, path: s
         current (G,) A/m^2, exit_mach, cost}``; names are keys of :data:`STYLES`.
     report_point : dict
         ``altitude_km`` and ``mach`` of the flight condition.
-    path : str or Path
-        Output PNG.
     exit_mach_target : float, optional
         M_e of Eq. 3, drawn as a reference.
+
+    Returns
+    -------
+    Figure
     """
     with figure_style():
         fig, axes = plt.subplots(2, 2, figsize=(11, 9), sharex=True)
@@ -89,7 +93,7 @@ def offline_design_figure(profiles: dict[str, dict], report_point: dict, path: s
         fig.suptitle(f"Off-line design vs. the direct optimum of the 100 currents, at "
                      f"{report_point['altitude_km']:g} km, flight Mach {report_point['mach']:g}")
         fig.tight_layout()
-        return save(fig, path)
+    return fig
 
 
 # --- CLI --------------------------------------------------------------------------------
@@ -106,7 +110,7 @@ def run(args) -> int:
     design = json.loads(args.design_metrics.read_text())
     optimum = json.loads(args.optimum.read_text())
     target = load_config(args.config).cost.exit_mach_target
-    offline_design_figure(design_profiles(design, optimum), design["report_point"], args.out,
-                          exit_mach_target=target)
+    save(offline_design_figure(design_profiles(design, optimum), design["report_point"],
+                               exit_mach_target=target), args.out)
     print(f"plot-offline: wrote {args.out}")
     return 0

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from ..config import load_config
@@ -90,8 +91,8 @@ def policy_steps(steps: np.ndarray, values: np.ndarray, improvement_steps: list[
     return np.array(x), np.array(y)
 
 
-def q_figure(metrics: dict, verification: pd.DataFrame, path: str | Path) -> Path:
-    """Write the 4-panel average-Q figure of one case (Fig. 4, 6 or 8).
+def q_figure(metrics: dict, verification: pd.DataFrame) -> Figure:
+    """The 4-panel average-Q figure of one case (Fig. 4, 6 or 8).
 
     Parameters
     ----------
@@ -101,8 +102,11 @@ def q_figure(metrics: dict, verification: pd.DataFrame, path: str | Path) -> Pat
         ``verification.csv``: columns ``step``, ``sensor`` (1-4), ``actual_q`` (mean over
         the verification points of the actual cost-to-go from that sensor, Eq. 19) and
         ``network_q`` (the Q network's mean for the same states and controls).
-    path : str or Path
-        Output PNG.
+
+    Returns
+    -------
+    Figure
+        Write it with :func:`~mhd_repro.plots.style.save`.
     """
     missing = [c for c in VERIFICATION_COLUMNS if c not in verification.columns]
     if missing:
@@ -136,22 +140,23 @@ def q_figure(metrics: dict, verification: pd.DataFrame, path: str | Path) -> Pat
         fig.suptitle(f"{name} ({algorithm}), {metrics['steps']} time steps: "
                      f"average Q at the verification points (paper's Fig. {q_fig})")
         fig.tight_layout(rect=(0, 0.05, 1, 1))
-        return save(fig, path)
+    return fig
 
 
-def profile_figure(metrics: dict, path: str | Path, exit_mach_target: float | None = None
-                   ) -> Path:
-    """Write Mach and beam current along the channel at the report point (Fig. 5, 7 or 9).
+def profile_figure(metrics: dict, exit_mach_target: float | None = None) -> Figure:
+    """Mach and beam current along the channel at the report point (Fig. 5, 7 or 9).
 
     Parameters
     ----------
     metrics : dict
         The case's ``metrics.json``; reads ``report_point`` (``altitude_km``, ``mach``,
         ``profiles`` ``before``, ``after``, ``optimum``).
-    path : str or Path
-        Output PNG.
     exit_mach_target : float, optional
         M_e of Eq. 3 (config ``cost.exit_mach_target``), drawn as a reference.
+
+    Returns
+    -------
+    Figure
     """
     name, algorithm, _, profile_fig = case_title(metrics["case"])
     rp = metrics["report_point"]
@@ -167,7 +172,7 @@ def profile_figure(metrics: dict, path: str | Path, exit_mach_target: float | No
                      f"flight Mach {rp['mach']:g}, before and after {metrics['steps']} "
                      f"time steps (paper's Fig. {profile_fig})")
         fig.tight_layout(rect=(0, 0.1, 1, 1))
-        return save(fig, path)
+    return fig
 
 
 # --- CLI --------------------------------------------------------------------------------
@@ -188,9 +193,10 @@ def run(args) -> int:
     if args.figure == "q":
         if args.verification is None:
             raise ValueError("figure q needs --verification")
-        q_figure(metrics, pd.read_csv(args.verification), args.out)
+        fig = q_figure(metrics, pd.read_csv(args.verification))
     else:
         target = load_config(args.config).cost.exit_mach_target
-        profile_figure(metrics, args.out, exit_mach_target=target)
+        fig = profile_figure(metrics, exit_mach_target=target)
+    save(fig, args.out)
     print(f"plot-online: wrote {args.out}")
     return 0

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8,
-      "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.5, "savefig.dpi": 130}
+      "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.5, "figure.dpi": 130}
 """Matplotlib settings of every result figure."""
 
 CASE_TITLES = {
@@ -66,7 +66,7 @@ def case_title(case: str) -> tuple[str, str, int, int]:
 
 
 def save(fig, path: str | Path) -> Path:
-    """Write ``fig`` as PNG (parent directory created) and close it."""
+    """Write ``fig`` as PNG at its own dpi (parent directory created) and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
