@@ -1,0 +1,116 @@
+"""The tables: Table I follows the config, the results table follows the metrics, the
+paper's values are the paper's, and the Markdown is a well-formed table."""
+
+import copy
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import synthetic_results as synth
+from conftest import small_config
+from mhd_repro import tables
+from mhd_repro.cli import main
+from mhd_repro.config import load_config
+
+
+def _metrics():
+    return {case: synth.online_metrics(case) for case in synth.CASES}
+
+
+def test_paper_values_are_those_of_the_paper():
+    # Table I and Sec. VI of the paper (../shared/paper/README.md, "Reported results").
+    assert tables.PAPER_TABLE_I == {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
+    assert tables.PAPER_EXIT_MACH_BEFORE == 1.81
+    assert tables.PAPER_EXIT_MACH_AFTER == {"simultaneous": 1.47, "sequential": 1.44,
+                                            "bootstrapped": 1.51}
+
+
+def test_table_i_reads_the_weights_from_the_config():
+    shipped = tables.table_i(load_config()).set_index("weight")
+    np.testing.assert_array_equal(shipped["value"], shipped["paper"])   # the paper's weights
+    changed = tables.table_i(small_config(**{"cost.p1": 7.0})).set_index("weight")
+    assert changed.loc["p1", "value"] == 7.0 and changed.loc["p1", "paper"] == 20.0
+    assert list(changed.index) == ["p1", "q1", "r1", "r2"]
+
+
+def test_results_table_differences_and_gap_closed():
+    metrics = _metrics()
+    table = tables.results_table(metrics, synth.optimum_metrics()).set_index("stage")
+    assert list(table.index) == ["off-line design (before)", "Case 1, simultaneous",
+                                 "Case 2, sequential", "Case 3, bootstrapped",
+                                 "optimum of the actual plant"]
+    before = table.loc["off-line design (before)"]
+    assert before["exit_mach"] == synth.BEFORE_EXIT_MACH
+    assert before["difference"] == pytest.approx(synth.BEFORE_EXIT_MACH - 1.81)
+    for case, name in tables.CASE_NAMES.items():
+        row = table.loc[name]
+        assert row["exit_mach"] == synth.AFTER_EXIT_MACH[case]
+        assert row["difference"] == pytest.approx(row["exit_mach"] - row["paper"])
+        # the same share the on-line stage reports, recomputed from the costs
+        assert row["gap_closed"] == pytest.approx(metrics[case]["gap_closed"])
+        assert row["steps"] == metrics[case]["steps"]
+        assert row["exit_mach_min"] <= row["exit_mach"] <= row["exit_mach_max"]
+    assert before["gap_closed"] == 0.0
+    optimum = table.loc["optimum of the actual plant"]
+    assert optimum["gap_closed"] == 1.0 and optimum["mean_cost"] == synth.OPTIMUM_COST
+    assert optimum["exit_mach"] == synth.OPTIMUM_EXIT_MACH
+    assert pd.isna(optimum["paper"]) and pd.isna(optimum["difference"])
+
+
+def test_results_table_refuses_cases_that_start_from_different_designs():
+    metrics = _metrics()
+    metrics["sequential"]["before"]["report_exit_mach"] += 0.01
+    with pytest.raises(ValueError, match="sequential starts from"):
+        tables.results_table(metrics, synth.optimum_metrics())
+
+
+def test_results_table_refuses_metrics_of_another_optimum():
+    optimum = copy.deepcopy(synth.optimum_metrics())
+    optimum["plants"]["actual"]["mean_cost"] -= 0.1
+    with pytest.raises(ValueError, match="another optimum"):
+        tables.results_table(_metrics(), optimum)
+
+
+def test_results_table_needs_every_case():
+    metrics = _metrics()
+    del metrics["bootstrapped"]
+    with pytest.raises(ValueError, match="bootstrapped"):
+        tables.results_table(metrics, synth.optimum_metrics())
+
+
+def _markdown_rows(text):
+    lines = text.strip().splitlines()
+    cells = [[c.strip() for c in line.strip().strip("|").split("|")] for line in lines]
+    assert all(len(row) == len(cells[0]) for row in cells)      # every row complete
+    assert set(lines[1]) <= {"|", "-"}
+    return cells[0], cells[2:]
+
+
+def test_written_tables_csv_and_markdown_agree(tmp_path):
+    written = tables.write_tables(load_config(), _metrics(), synth.optimum_metrics(), tmp_path)
+    assert set(written) == {"table1_cost_weights", "results"}
+    csv = pd.read_csv(tmp_path / "results.csv")
+    header, rows = _markdown_rows((tmp_path / "results.md").read_text())
+    assert header[:3] == ["controllers", "time steps", "exit Mach at (30 km, M 8)"]
+    assert len(rows) == len(csv) == 5
+    for row, (_, line) in zip(rows, csv.iterrows()):
+        assert row[0] == line["stage"]
+        assert float(row[2]) == pytest.approx(line["exit_mach"], abs=5e-4)
+    assert rows[1][4] == f"{csv.loc[1, 'difference']:+.3f}"          # signed difference
+    assert rows[-1][3] == "-" and rows[-1][-1] == "100%"                # no paper value
+    header, rows = _markdown_rows((tmp_path / "table1_cost_weights.md").read_text())
+    assert [r[0] for r in rows] == ["p1", "q1", "r1", "r2"]
+    assert rows[1][2] == "1e-05"
+
+
+def test_tables_command(tmp_path):
+    synth.write_results(tmp_path)
+    res = tmp_path / "results"
+    args = ["tables", "--out-dir", str(tmp_path / "tables"),
+            "--optimum", str(res / "offline/optimum.json")]
+    for case in synth.CASES:
+        args += [f"--{case}", str(res / "online" / case / "metrics.json")]
+    assert main(args) == 0
+    assert sorted(p.name for p in (tmp_path / "tables").iterdir()) == [
+        "results.csv", "results.md", "table1_cost_weights.csv", "table1_cost_weights.md"]
