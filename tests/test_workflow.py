@@ -1,0 +1,147 @@
+"""The workflow's DAG, proved with dry runs in a temporary clone of the repository:
+a figure target pulls in only what that figure needs, an edit of a plotting module reruns
+only its figures (and touching a file reruns nothing), and the HTML report builds.
+
+The clone's own ``src`` goes first on PYTHONPATH, so its edits are what the jobs run.
+"""
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+import synthetic_results as synth
+
+REPO = Path(__file__).resolve().parents[1]
+FIGURE_RULES = {"figure_q", "figure_profiles", "figure_offline_design", "tables"}
+ALL_FIGURES = {"figure_q": 3, "figure_profiles": 3, "figure_offline_design": 1}
+
+pytestmark = pytest.mark.skipif(shutil.which("git") is None or shutil.which("snakemake") is None,
+                                reason="needs git and snakemake")
+
+
+def clone(dest: Path) -> Path:
+    subprocess.run(["git", "clone", "-q", str(REPO), str(dest)], check=True)
+    return dest
+
+
+def snakemake(root: Path, *args: str) -> str:
+    env = {**os.environ, "PYTHONPATH": str(root / "src")}
+    done = subprocess.run(["snakemake", *args], cwd=root, env=env, capture_output=True,
+                          text=True)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout
+
+
+def planned(root: Path, *targets: str, force: bool = False) -> dict[str, int]:
+    """Jobs a dry run would run: rule -> count (the 'all' rule left out)."""
+    out = snakemake(root, *targets, "--dry-run", *(["--forceall"] if force else []),
+                    "--quiet", "rules")
+    if "Nothing to be done" in out:
+        return {}
+    stats = out[out.index("Job stats:"):]
+    jobs = dict(re.findall(r"^(\w+)\s+(\d+)$", stats.split("total")[0], flags=re.M))
+    return {rule: int(n) for rule, n in jobs.items() if rule != "all"}
+
+
+@pytest.fixture(scope="module")
+def bare_clone(tmp_path_factory):
+    return clone(tmp_path_factory.mktemp("dag") / "repo")
+
+
+def test_one_q_figure_needs_its_case_only(bare_clone):
+    jobs = planned(bare_clone, "figures/fig4_case1_q.png", force=True)
+    assert jobs.pop("figure_q") == 1
+    assert jobs.pop("online") == 1           # Case 1 only, not the other two
+    assert not FIGURE_RULES & set(jobs)     # no other figure, no table
+    assert {"offline_design", "q_init", "optimum"} <= set(jobs)
+
+
+def test_offline_figure_needs_no_online_learning(bare_clone):
+    jobs = planned(bare_clone, "figures/offline_design.png", force=True)
+    assert jobs.pop("figure_offline_design") == 1
+    assert "online" not in jobs and "q_init" not in jobs
+    assert not FIGURE_RULES & set(jobs)
+    assert {"offline_design", "optimum"} <= set(jobs)
+
+
+def test_all_builds_every_figure_and_table(bare_clone):
+    jobs = planned(bare_clone, "all", force=True)
+    assert {rule: jobs.get(rule) for rule in ALL_FIGURES} == ALL_FIGURES
+    assert jobs["tables"] == 1 and jobs["online"] == 3
+
+
+@pytest.fixture(scope="module")
+def built_clone(tmp_path_factory):
+    """A clone whose compute outputs are marked up to date (placeholders and synthetic
+    results, recorded with ``--touch``) and whose figure and table rules really ran."""
+    root = clone(tmp_path_factory.mktemp("built") / "repo")
+    summary = snakemake(root, "all", "--summary")
+    outputs = {}
+    for line in summary.splitlines():
+        cells = line.split("\t")
+        if len(cells) >= 3 and cells[0] != "output_file":
+            outputs[cells[0]] = cells[2]
+    compute = [path for path, rule in outputs.items() if rule not in FIGURE_RULES]
+    assert compute, summary
+    for path in compute:
+        (root / path).parent.mkdir(parents=True, exist_ok=True)
+        (root / path).touch()
+    synth.write_results(root)
+    snakemake(root, *compute, "--touch", "--forceall", "-c1")
+    snakemake(root, "all", "-c2")
+    assert planned(root, "all") == {}
+    return root
+
+
+def edit(path: Path) -> str:
+    original = path.read_text()
+    path.write_text(original + "\n# an edit\n")
+    return original
+
+
+@pytest.mark.parametrize("module, expected", [
+    ("plots/online.py", {"figure_q": 3, "figure_profiles": 3}),
+    ("plots/offline.py", {"figure_offline_design": 1}),
+    ("plots/channel.py", ALL_FIGURES),     # plots/online.py imports it
+    ("plots/style.py", ALL_FIGURES),
+    ("tables.py", {"tables": 1}),
+])
+def test_editing_a_plotting_module_reruns_only_its_figures(built_clone, module, expected):
+    path = built_clone / "src" / "mhd_repro" / module
+    original = edit(path)
+    try:
+        assert planned(built_clone, "all") == expected
+    finally:
+        path.write_text(original)
+    assert planned(built_clone, "all") == {}       # same checksum again: nothing to do
+
+
+def test_touching_a_module_reruns_nothing(built_clone):
+    os.utime(built_clone / "src" / "mhd_repro" / "plots" / "online.py")
+    assert planned(built_clone, "all") == {}
+
+
+def test_editing_the_plant_reruns_the_stages_and_every_figure(built_clone):
+    path = built_clone / "src" / "mhd_repro" / "plant.py"
+    original = edit(path)
+    try:
+        jobs = planned(built_clone, "all")
+    finally:
+        path.write_text(original)
+    assert {"plant_validation", "offline_design", "online", "tables"} <= set(jobs)
+    assert {rule: jobs.get(rule) for rule in ALL_FIGURES} == ALL_FIGURES
+
+
+def test_report_builds_with_the_figures_and_captions(built_clone):
+    snakemake(built_clone, "--report", "report.html")
+    html = (built_clone / "report.html").read_text()
+    for case in synth.CASES:      # the captions, rendered per figure from the rule's params
+        assert f"Average Q per sensor, {case} case" in html
+        assert f"Mach number and e-beam current along the channel, {case} case" in html
+    assert "Off-line design against the direct optimum" in html
+    assert "Table I: the weights of the cost J" in html
+    assert "{{" not in html.split("<script")[0]
