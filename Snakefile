@@ -17,6 +17,7 @@ include: "workflow/rules/plant.smk"
 include: "workflow/rules/offline.smk"
 include: "workflow/rules/online.smk"
 include: "workflow/rules/figures.smk"
+include: "workflow/rules/sweeps.smk"
 
 
 # Cheap rules run on the submit host under a cluster profile; figure rules join later.

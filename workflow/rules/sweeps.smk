@@ -1,0 +1,190 @@
+# Sweeps (`snakemake sweep`): the three cases of Sec. V over seeds x model errors
+# (actual_plant.recombination_factor), each (seed, factor, case) its own job, so that the
+# same DAG runs on 2 cores (profiles/default) or fans out on a cluster (profiles/slurm).
+#
+# The stages read their config file, not Snakemake's `config`, so every instance gets a
+# derived config file: the experiment's config with `seed` and
+# `actual_plant.recombination_factor` replaced. The sweep rules are the main rules
+# (`use rule ... with:`), so they run the very commands of `all`, only with that file and
+# under results/sweeps/. What each stage depends on decides what is shared:
+#   off-line design, Q init: nominal model only -> one per seed, shared by every factor;
+#   true optimum:            the plant, not the learning -> one per factor (main seed);
+#   on-line learning:        one per (seed, factor, case).
+# Nothing here writes where `all` writes, and no main rule's inputs or params change, so
+# the default results are untouched. The sweep reuses the main plant validation as the
+# gate before any design, as offline_design does.
+
+include: "sweep_common.smk"
+
+
+wildcard_constraints:
+    seed=r"\d+",
+    factor=r"\d+(\.\d+)?",
+
+
+rule sweep_config:
+    message:
+        "Sweep config: seed {wildcards.seed}, recombination factor {wildcards.factor}"
+    output:
+        f"{SWEEP_DIR}/configs/seed{{seed}}_beta{{factor}}.yaml",
+    params:
+        values=lambda wildcards: instance_config(wildcards.seed, wildcards.factor),
+    localrule: True
+    log:
+        "logs/sweeps/configs/seed{seed}_beta{factor}.log",
+    run:
+        write_instance_config(params.values, output[0], log[0])
+
+
+# The rules below track the config by params, as the main rules do: the instance file is
+# ancient(), so rewriting it (e.g. after editing the sweep lists) reruns nothing.
+use rule offline_design as sweep_offline_design with:
+    message:
+        "Sweep: off-line design on the nominal model, seed {wildcards.seed} "
+        "(shared by every model error)"
+    input:
+        **inherited_input("offline_design", config=ancient(instance_file("{seed}", MAIN_FACTOR))),
+    output:
+        design=f"{SWEEP_DIR}/seed{{seed}}/offline/design.pt",
+        metrics=f"{SWEEP_DIR}/seed{{seed}}/offline/design_metrics.json",
+    params:
+        config_file=lambda wildcards, input: input.config,
+        values=lambda wildcards: instance_sections("offline_design", wildcards.seed,
+                                                   MAIN_FACTOR),
+    threads: 1
+    resources:
+        cpus_per_task=1,
+        mem_mb=2500,        # measured max RSS 1.2 GB
+        runtime=20,         # minutes; measured 60 s on one core
+    log:
+        "logs/sweeps/seed{seed}/offline_design.log",
+    benchmark:
+        "benchmarks/sweeps/seed{seed}/offline_design.tsv"
+
+
+use rule q_init as sweep_q_init with:
+    message:
+        "Sweep: Q-network initialisation (Eq. 7), seed {wildcards.seed}"
+    input:
+        **inherited_input("q_init", design=rules.sweep_offline_design.output.design,
+                          config=ancient(instance_file("{seed}", MAIN_FACTOR))),
+    output:
+        q_networks=f"{SWEEP_DIR}/seed{{seed}}/offline/q_networks.pt",
+        metrics=f"{SWEEP_DIR}/seed{{seed}}/offline/qinit_metrics.json",
+    params:
+        config_file=lambda wildcards, input: input.config,
+        values=lambda wildcards: instance_sections("q_init", wildcards.seed, MAIN_FACTOR),
+    threads: 1
+    resources:
+        cpus_per_task=1,
+        mem_mb=1000,        # measured 0.5 GB
+        runtime=10,         # measured 11 s
+    log:
+        "logs/sweeps/seed{seed}/q_init.log",
+    benchmark:
+        "benchmarks/sweeps/seed{seed}/q_init.tsv"
+
+
+use rule optimum as sweep_optimum with:
+    message:
+        "Sweep: true optimum of the 100 currents, recombination factor {wildcards.factor}"
+    input:
+        **inherited_input("optimum", config=ancient(instance_file(MAIN_SEED, "{factor}"))),
+    output:
+        metrics=f"{SWEEP_DIR}/beta{{factor}}/optimum/optimum.json",
+        currents=f"{SWEEP_DIR}/beta{{factor}}/optimum/optimum_currents.csv",
+    params:
+        config_file=lambda wildcards, input: input.config,
+        seed=MAIN_SEED,
+        values=lambda wildcards: instance_sections("optimum", MAIN_SEED, wildcards.factor),
+    threads: 2
+    resources:
+        cpus_per_task=2,
+        mem_mb=1000,
+        runtime=10,
+    log:
+        "logs/sweeps/beta{factor}/optimum.log",
+    benchmark:
+        "benchmarks/sweeps/beta{factor}/optimum.tsv"
+
+
+use rule online as sweep_online with:
+    message:
+        "Sweep: on-line Q-learning, {wildcards.case} case, seed {wildcards.seed}, "
+        "recombination factor {wildcards.factor}"
+    input:
+        **inherited_input("online", design=rules.sweep_offline_design.output.design,
+                          q_networks=rules.sweep_q_init.output.q_networks,
+                          optimum=rules.sweep_optimum.output.metrics,
+                          config=ancient(instance_file("{seed}", "{factor}"))),
+    output:
+        metrics=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/metrics.json",
+        verification=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/verification.csv",
+        flight_log=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/flight_log.csv",
+        networks=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/networks.pt",
+    params:
+        config_file=lambda wildcards, input: input.config,
+        values=lambda wildcards: instance_sections("online", wildcards.seed, wildcards.factor),
+    threads: 1
+    resources:
+        cpus_per_task=1,
+        mem_mb=1500,        # measured 0.6 GB
+        runtime=20,         # measured 10-18 s (Case 2's 1200 steps the longest: 18 s)
+    log:
+        "logs/sweeps/seed{seed}_beta{factor}/{case}.log",
+    benchmark:
+        "benchmarks/sweeps/seed{seed}_beta{factor}/{case}.tsv"
+
+
+rule sweep_tables:
+    message:
+        "Sweep tables: exit Mach, cost and gap closed per case and model error, over seeds"
+    input:
+        code=code("sweeps"),
+        metrics=[f"{run_dir(s, f, c)}/metrics.json" for s, f, c in SWEEP_RUNS],
+    output:
+        runs=f"{SWEEP_DIR}/runs.csv",
+        summary=f"{SWEEP_DIR}/summary.csv",
+        markdown=f"{SWEEP_DIR}/summary.md",
+    params:
+        runs=run_arguments,
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+        main_factor=MAIN_FACTOR,
+    localrule: True
+    log:
+        "logs/sweeps/tables.log",
+    shell:
+        "python -m mhd_repro.sweeps {params.runs} --exit-mach-target {params.target} "
+        "--main-factor {params.main_factor} --out-dir $(dirname {output.summary}) "
+        "> {log} 2>&1"
+
+
+rule sweep_figures:
+    message:
+        "Sweep figures: exit Mach against seed and model error; Figs. 4, 6, 8 with a band "
+        "over seeds"
+    input:
+        code=code("sweeps", "plots.sweeps", "plots.style", "tables"),
+        metrics=rules.sweep_tables.input.metrics,
+        verification=[f"{run_dir(s, f, c)}/verification.csv" for s, f, c in SWEEP_RUNS],
+    output:
+        seeds="figures/sweeps/exit_mach_seeds.png",
+        model_error="figures/sweeps/exit_mach_model_error.png",
+        bands=expand("figures/sweeps/q_band_{case}.png", case=CASES),
+    params:
+        runs=run_arguments,
+        main_factor=MAIN_FACTOR,
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+    localrule: True
+    log:
+        "logs/sweeps/figures.log",
+    shell:
+        "python -m mhd_repro.plots.sweeps {params.runs} --main-factor {params.main_factor} "
+        "--exit-mach-target {params.target} --out-dir $(dirname {output.seeds}) > {log} 2>&1"
+
+
+rule sweep:
+    input:
+        rules.sweep_tables.output,
+        rules.sweep_figures.output,
+    localrule: True
