@@ -22,12 +22,6 @@ TABLES = expand("results/tables/{table}.{ext}", table=["table1_cost_weights", "r
                 ext=["csv", "md"])
 
 
-def case_results(name):
-    """Input function: the on-line output ``name`` of the case a figure belongs to."""
-    return lambda wildcards: expand(getattr(rules.online.output, name),
-                                    case=CASE_OF_FIGURE[wildcards.figure])
-
-
 # Cheap: a second or two each, on the submit host under a cluster profile.
 localrules:
     figure_q,
@@ -42,8 +36,10 @@ rule figure_q:
         "time step"
     input:
         code=PLOT_CODE + code("plots.online", "plots.channel"),
-        metrics=case_results("metrics"),
-        verification=case_results("verification"),
+        # the on-line outputs of the case this figure belongs to
+        metrics=lambda w: expand(rules.online.output.metrics, case=CASE_OF_FIGURE[w.figure]),
+        verification=lambda w: expand(rules.online.output.verification,
+                                      case=CASE_OF_FIGURE[w.figure]),
     output:
         report("figures/{figure}_q.png", caption="../report/figure_q.rst",
                category="On-line learning", subcategory="Average Q (Figs. 4, 6, 8)"),
@@ -64,7 +60,7 @@ rule figure_profiles:
         "report point, before and after"
     input:
         code=PLOT_CODE + code("plots.online", "plots.channel"),
-        metrics=case_results("metrics"),
+        metrics=lambda w: expand(rules.online.output.metrics, case=CASE_OF_FIGURE[w.figure]),
     output:
         report("figures/{figure}_profiles.png", caption="../report/figure_profiles.rst",
                category="On-line learning", subcategory="Profiles (Figs. 5, 7, 9)"),
