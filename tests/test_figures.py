@@ -6,9 +6,9 @@ import sys
 
 import numpy as np
 import pytest
+import synthetic_results as synth
 from matplotlib.patches import StepPatch
 
-import synthetic_results as synth
 from mhd_repro.cli import main
 from mhd_repro.plots import offline, online
 from mhd_repro.plots.style import save

@@ -7,7 +7,6 @@ lands, the strict xfail fails and the mark must go.
 """
 
 import pytest
-
 import workflow_run
 
 TOLERANCE = 0.05

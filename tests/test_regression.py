@@ -25,7 +25,6 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-
 import workflow_run
 
 CASES = ("simultaneous", "sequential", "bootstrapped")

@@ -6,9 +6,9 @@ import copy
 import numpy as np
 import pandas as pd
 import pytest
-
 import synthetic_results as synth
 from conftest import small_config
+
 from mhd_repro import tables
 from mhd_repro.cli import main
 from mhd_repro.config import load_config
@@ -114,3 +114,21 @@ def test_tables_command(tmp_path):
     assert main(args) == 0
     assert sorted(p.name for p in (tmp_path / "tables").iterdir()) == [
         "results.csv", "results.md", "table1_cost_weights.csv", "table1_cost_weights.md"]
+
+
+@pytest.mark.parametrize("table", ["table1_cost_weights", "results"])
+def test_readme_embeds_the_committed_tables(table):
+    # The README carries a copy of each Markdown table between markers; it must be the
+    # committed one, so the README never shows numbers the results do not have.
+    from mhd_repro.config import REPO_ROOT
+
+    readme, path = REPO_ROOT / "README.md", REPO_ROOT / "results" / "tables" / f"{table}.md"
+    begin = f"<!-- begin results/tables/{table}.md -->"
+    end = f"<!-- end results/tables/{table}.md -->"
+    text = readme.read_text() if readme.exists() else ""
+    if begin not in text or not path.exists():
+        pytest.skip(f"README does not embed results/tables/{table}.md yet")
+    embedded = text.split(begin, 1)[1].split(end, 1)[0]
+    assert embedded.strip() == path.read_text().strip(), (
+        f"README's copy of {table}.md is stale: paste results/tables/{table}.md between the "
+        "markers")

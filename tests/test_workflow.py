@@ -12,7 +12,6 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 import synthetic_results as synth
 
 REPO = Path(__file__).resolve().parents[1]
