@@ -78,15 +78,14 @@ def test_q_networks_fit_equation_7(small_offline):
         assert np.sqrt(np.mean((pred - q) ** 2)) < 0.25 * np.std(q) + 0.05
 
 
-def test_design_is_within_0_05_of_the_nominal_optimum_at_every_point():
-    """The committed results (reproduced by the workflow regression test): the DP design
-    on the nominal model against the direct optimum of its 100 currents. Measured: the
-    design is 0.002-0.011 above the optimum; 0.05 is ~1% of |J|."""
-    import json
-    from pathlib import Path
-    root = Path(__file__).resolve().parents[1] / "results" / "offline"
-    design = json.loads((root / "design_metrics.json").read_text())["points"]["nominal"]
-    optimum = json.loads((root / "optimum.json").read_text())["plants"]["nominal"]["points"]
+def test_design_is_within_0_05_of_the_nominal_optimum_at_every_point(tmp_path_factory):
+    """From the session's fresh workflow run: the DP design on the nominal model against the
+    direct optimum of its 100 currents. Measured: the design is 0.002-0.011 above the
+    optimum at every point; 0.05 is ~1% of |J|."""
+    import workflow_run
+    fresh = workflow_run.fresh_run(tmp_path_factory)
+    design = fresh.json("results/offline/design_metrics.json")["points"]["nominal"]
+    optimum = fresh.json("results/offline/optimum.json")["plants"]["nominal"]["points"]
     gap = np.array(design["cost"]) - np.array([p["cost"] for p in optimum])
     assert np.all(gap >= -1e-6)              # nothing beats the optimum
     assert np.all(gap < 0.05), gap
