@@ -193,9 +193,13 @@ def q_band_figure(case: str, verification: dict[int, pd.DataFrame], improvements
                                      "in every seed")
                 steps = wide.index.to_numpy()
                 colour = SENSOR_COLOURS[sensor - 1]
+                # The actual average Q is that of the policy in force: it holds until the
+                # next verification; the network's output moves with every LM step.
+                step = "post" if column == "actual_q" else None
                 ax.fill_between(steps, wide.min(axis=1), wide.max(axis=1), color=colour,
-                                alpha=0.18 if column == "actual_q" else 0.09, lw=0)
+                                alpha=0.18 if column == "actual_q" else 0.09, lw=0, step=step)
                 ax.plot(steps, wide.mean(axis=1), ls=ls, color=colour,
+                        drawstyle="steps-post" if step else "default",
                         label=f"{label} (mean of {len(seeds)} seeds)")
             for step in sorted(set(improvements)):
                 ax.axvline(step, color="0.8", lw=0.6, zorder=0)
