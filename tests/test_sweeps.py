@@ -298,6 +298,48 @@ def test_an_instance_config_changes_only_the_seed_and_the_model_error(dag_copy):
     assert instance == expected
 
 
+def test_what_reruns_a_finished_sweep(tmp_path):
+    """On a sweep whose compute outputs are recorded as done (``--touch``): a seed added
+    to the config runs that seed only, an edit of the on-line code reruns every on-line
+    run and no design, an edit of the design reruns everything."""
+    root = workflow_copy(tmp_path / "repo")
+    data = shipped_config()
+    data["sweep"] = {"seeds": [0, 1], "recombination_factors": [1.6]}
+    # The main config file itself: the main rules track its path as a param.
+    write_config(root, data, "config.yaml")
+    summary = snakemake(root, "sweep", "--summary").stdout
+    compute = [cells[0] for cells in (line.split("\t") for line in summary.splitlines())
+               if len(cells) > 2 and cells[0] != "output_file"
+               and cells[2] not in {"sweep_tables", "sweep_figures"}]
+    for path in compute:
+        (root / path).parent.mkdir(parents=True, exist_ok=True)
+        (root / path).touch()
+    snakemake(root, *compute, "--touch", "--forceall", "-c1")
+    online = [p for p in compute if p.endswith("metrics.json") and "/online/" in p]
+    assert len(online) == 6 and planned(root, *online) == {}
+
+    data["sweep"]["seeds"] = [0, 1, 2]
+    write_config(root, data, "config.yaml")
+    assert planned(root, *online) == {}                 # the existing runs stay done
+    added = planned(root, "sweep")
+    assert (added["sweep_offline_design"], added["sweep_q_init"], added["sweep_online"]) \
+        == (1, 1, 3)
+    assert "sweep_optimum" not in added and "plant_validation" not in added
+
+    for module, expected in (("online/common.py", {"sweep_online": 6}),
+                             ("offline.py", {"sweep_offline_design": 2, "sweep_q_init": 2,
+                                             "sweep_online": 6})):
+        path = root / "src" / "mhd_repro" / module
+        original = path.read_text()
+        path.write_text(original + "\n# an edit\n")
+        try:
+            jobs = planned(root, *online)
+        finally:
+            path.write_text(original)
+        assert {rule: jobs.get(rule) for rule in expected} == expected, jobs
+        assert "sweep_optimum" not in jobs
+
+
 def tiny_config(seeds: list[int], factors: list[float]) -> dict:
     """The shipped config with every stage shrunk to seconds, and a sweep over it."""
     from conftest import small_config
