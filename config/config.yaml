@@ -102,3 +102,7 @@ online:                        # spec section 6
     bootstrapped:              # Case 3: 775 steps
       schedule: [[150, 150], [125, 100], [90, 60], [50, 50]]   # sensor 4, 3, 2, 1
       step_limit: 0.35
+
+sweep:                         # `snakemake sweep`: the three cases per seed x model error
+  seeds: [0, 1, 2]             # each its own off-line design, Q init and on-line runs
+  recombination_factors: [1.0, 1.6, 2.0, 2.5]   # actual_plant.recombination_factor; the experiment's own is always added

@@ -26,6 +26,7 @@ import pytest
 import yaml
 
 import synthetic_results as synth
+from mhd_repro import cli
 from mhd_repro import sweeps
 from mhd_repro.plots import sweeps as sweep_plots
 from mhd_repro.tables import PAPER_EXIT_MACH_AFTER
@@ -141,12 +142,12 @@ def test_a_mislabelled_or_repeated_run_is_refused(tmp_path):
 def test_cli_writes_tables_and_reports_errors_in_one_line(synthetic_sweep, tmp_path):
     runs, _ = synthetic_sweep
     args = [a for s, f, c, d in runs for a in ("--run", str(s), f"{f:g}", c, str(d))]
-    done = subprocess.run([sys.executable, "-m", "mhd_repro.sweeps", *args,
+    done = subprocess.run([sys.executable, "-m", "mhd_repro", "sweep-tables", *args,
                            "--exit-mach-target", "1.5", "--main-factor", "1.6",
                            "--out-dir", str(tmp_path / "out")], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "out" / "summary.md").exists()
-    bad = subprocess.run([sys.executable, "-m", "mhd_repro.sweeps", "--run", "0", "1.6",
+    bad = subprocess.run([sys.executable, "-m", "mhd_repro", "sweep-tables", "--run", "0", "1.6",
                           "simultaneous", str(tmp_path / "missing"), "--exit-mach-target",
                           "1.5"], capture_output=True, text=True)
     assert bad.returncode == 2
@@ -201,13 +202,13 @@ def test_q_band_spans_the_seeds(synthetic_sweep):
 def test_figure_cli_writes_every_sweep_figure(synthetic_sweep, tmp_path):
     runs, _ = synthetic_sweep
     args = [a for s, f, c, d in runs for a in ("--run", str(s), f"{f:g}", c, str(d))]
-    assert sweep_plots.main([*args, "--exit-mach-target", "1.5", "--main-factor", "1.6",
-                             "--out-dir", str(tmp_path / "fig")]) == 0
+    assert cli.main(["plot-sweeps", *args, "--exit-mach-target", "1.5", "--main-factor", "1.6",
+                     "--out-dir", str(tmp_path / "fig")]) == 0
     names = sorted(p.name for p in (tmp_path / "fig").iterdir())
     assert names == sorted(["exit_mach_seeds.png", "exit_mach_model_error.png"]
                            + [f"q_band_{c}.png" for c in sweeps.CASES])
-    assert sweep_plots.main([*args, "--exit-mach-target", "1.5", "--main-factor", "3",
-                             "--out-dir", str(tmp_path / "fig")]) == 2
+    assert cli.main(["plot-sweeps", *args, "--exit-mach-target", "1.5", "--main-factor", "3",
+                     "--out-dir", str(tmp_path / "fig")]) == 2
 
 
 # --- the sweep in the workflow ----------------------------------------------------------

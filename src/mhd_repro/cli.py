@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "offline": ("mhd_repro.offline", "off-line DP design on the nominal model (Ref. 10)"),
     "qinit": ("mhd_repro.qinit", "Q-network initialisation from the design (Eq. 7)"),
     "online": ("mhd_repro.online.stage", "on-line Q-learning on the actual plant (Cases 1-3)"),
+    "sweep-tables": ("mhd_repro.sweeps", "tables of a seed x model-error sweep"),
+    "plot-sweeps": ("mhd_repro.plots.sweeps", "figures of a seed x model-error sweep"),
     "plot-online": ("mhd_repro.plots.online", "Figs. 4-9 of one on-line case, from its results"),
     "plot-offline": ("mhd_repro.plots.offline", "the off-line design figure, from saved results"),
     "tables": ("mhd_repro.tables", "Table I and the results table (CSV and Markdown)"),

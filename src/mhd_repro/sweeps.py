@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -238,19 +237,3 @@ def run(args) -> int:
     print(f"sweep: {len(runs)} runs -> " + ", ".join(str(p) for p in paths.values()))
     print(paths["summary.md"].read_text())
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mhd_repro.sweeps``: the stage without the mhd-repro CLI around it."""
-    parser = argparse.ArgumentParser(prog="python -m mhd_repro.sweeps", description=__doc__
-                                     .split("\n")[0])
-    add_arguments(parser)
-    try:
-        return run(parser.parse_args(argv))
-    except (ValueError, OSError, KeyError) as err:
-        print(f"mhd-repro sweeps: error: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -18,6 +18,8 @@ rule optimum:
         seed=lookup(dpath="seed", within=config),
         values=sections(*PLANT_SECTIONS, "verification"),
     threads: 2
+    resources:
+        cpus_per_task=2, mem_mb=1000, runtime=10,
     log:
         "logs/offline/optimum.log",
     benchmark:
@@ -42,6 +44,8 @@ rule offline_design:
         config_file=CONFIG_FILE,
         out_dir=lambda wildcards, output: Path(output.metrics).parent,
         values=sections(*PLANT_SECTIONS, "seed", "envelope", "offline", "verification"),
+    resources:
+        cpus_per_task=1, mem_mb=2500, runtime=20,   # measured: 1.2 GB, 60 s
     log:
         "logs/offline/design.log",
     benchmark:
@@ -64,6 +68,8 @@ rule q_init:
         config_file=CONFIG_FILE,
         out_dir=lambda wildcards, output: Path(output.metrics).parent,
         values=sections(*PLANT_SECTIONS, "seed", "envelope", "offline", "exploration"),
+    resources:
+        cpus_per_task=1, mem_mb=1000, runtime=10,   # measured: 0.5 GB, 11 s
     log:
         "logs/offline/qinit.log",
     benchmark:

@@ -27,6 +27,8 @@ rule online:
         config_file=CONFIG_FILE,
         out_dir=lambda wildcards, output: Path(output.metrics).parent,
         values=sections(*PLANT_SECTIONS, "seed", "exploration", "online", "verification"),
+    resources:
+        cpus_per_task=1, mem_mb=1500, runtime=20,   # measured: 0.6 GB, 10-35 s
     log:
         "logs/online/{case}.log",
     benchmark:

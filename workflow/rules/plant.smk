@@ -13,10 +13,13 @@ rule plant_validation:
     params:
         config_file=CONFIG_FILE,
         values=sections(*PLANT_SECTIONS, "validation"),
+    threads: 2
+    resources:
+        cpus_per_task=2, mem_mb=1000, runtime=10,
     log:
         "logs/plant/validation.log",
     benchmark:
         "benchmarks/plant/validation.tsv"
     shell:
-        "python -m mhd_repro validate --config {params.config_file} "
+        "NUMBA_NUM_THREADS={threads} python -m mhd_repro validate --config {params.config_file} "
         "--json-out {output.metrics} --figure {output.figure} > {log} 2>&1"

@@ -4,10 +4,9 @@
 
 import copy
 
-# Overridden by a `sweep:` section of the config file (see the README).
-SWEEP_DEFAULTS = {"seeds": [0, 1, 2], "recombination_factors": [1.0, 1.6, 2.0, 2.5]}
-
-SWEEP = config.get("sweep", SWEEP_DEFAULTS)
+# The config's `sweep:` section; an instance config (which leaves it out) sweeps itself.
+SWEEP = config.get("sweep", {"seeds": [config["seed"]],
+                             "recombination_factors": [config["actual_plant"]["recombination_factor"]]})
 SWEEP_DIR = "results/sweeps"
 
 

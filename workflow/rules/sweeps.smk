@@ -51,11 +51,6 @@ use rule offline_design as sweep_offline_design with:
         config_file=lambda wildcards, input: input.config,
         values=lambda wildcards: instance_sections("offline_design", wildcards.seed,
                                                    MAIN_FACTOR),
-    threads: 1
-    resources:
-        cpus_per_task=1,
-        mem_mb=2500,        # measured max RSS 1.2 GB
-        runtime=20,         # minutes; measured 60 s on one core
     log:
         "logs/sweeps/seed{seed}/offline_design.log",
     benchmark:
@@ -74,11 +69,6 @@ use rule q_init as sweep_q_init with:
     params:
         config_file=lambda wildcards, input: input.config,
         values=lambda wildcards: instance_sections("q_init", wildcards.seed, MAIN_FACTOR),
-    threads: 1
-    resources:
-        cpus_per_task=1,
-        mem_mb=1000,        # measured 0.5 GB
-        runtime=10,         # measured 11 s
     log:
         "logs/sweeps/seed{seed}/q_init.log",
     benchmark:
@@ -97,11 +87,6 @@ use rule optimum as sweep_optimum with:
         config_file=lambda wildcards, input: input.config,
         seed=MAIN_SEED,
         values=lambda wildcards: instance_sections("optimum", MAIN_SEED, wildcards.factor),
-    threads: 2
-    resources:
-        cpus_per_task=2,
-        mem_mb=1000,
-        runtime=10,
     log:
         "logs/sweeps/beta{factor}/optimum.log",
     benchmark:
@@ -125,11 +110,6 @@ use rule online as sweep_online with:
     params:
         config_file=lambda wildcards, input: input.config,
         values=lambda wildcards: instance_sections("online", wildcards.seed, wildcards.factor),
-    threads: 1
-    resources:
-        cpus_per_task=1,
-        mem_mb=1500,        # measured 0.6 GB
-        runtime=20,         # measured 10-18 s (Case 2's 1200 steps the longest: 18 s)
     log:
         "logs/sweeps/seed{seed}_beta{factor}/{case}.log",
     benchmark:
@@ -154,7 +134,7 @@ rule sweep_tables:
     log:
         "logs/sweeps/tables.log",
     shell:
-        "python -m mhd_repro.sweeps {params.runs} --exit-mach-target {params.target} "
+        "python -m mhd_repro sweep-tables {params.runs} --exit-mach-target {params.target} "
         "--main-factor {params.main_factor} --out-dir $(dirname {output.summary}) "
         "> {log} 2>&1"
 
@@ -179,7 +159,7 @@ rule sweep_figures:
     log:
         "logs/sweeps/figures.log",
     shell:
-        "python -m mhd_repro.plots.sweeps {params.runs} --main-factor {params.main_factor} "
+        "python -m mhd_repro plot-sweeps {params.runs} --main-factor {params.main_factor} "
         "--exit-mach-target {params.target} --out-dir $(dirname {output.seeds}) > {log} 2>&1"
 
 

@@ -155,3 +155,10 @@ properties:
                 type: array
                 items: {type: array, items: {type: integer, minimum: 1}, minItems: 1}
               step_limit: {$ref: "#/definitions/positive"}
+  sweep:
+    type: object
+    required: [seeds, recombination_factors]
+    additionalProperties: false
+    properties:
+      seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
+      recombination_factors: {type: array, items: {$ref: "#/definitions/positive"}, minItems: 1, uniqueItems: true}

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -247,19 +246,3 @@ def run(args) -> int:
     for path in write_figures(runs, args.main_factor, args.exit_mach_target, args.out_dir):
         print(f"sweep figure: {path}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mhd_repro.plots.sweeps``."""
-    parser = argparse.ArgumentParser(prog="python -m mhd_repro.plots.sweeps",
-                                     description="sweep figures from the on-line runs")
-    add_arguments(parser)
-    try:
-        return run(parser.parse_args(argv))
-    except (ValueError, OSError, KeyError) as err:
-        print(f"mhd-repro plot-sweeps: error: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
