@@ -5,6 +5,8 @@ process-wide; a test that changes them must not leak into the next one."""
 import matplotlib
 import matplotlib.pyplot as plt
 import pytest
+
+import mhd_repro  # noqa: F401  (sets MKL_CBWR before torch loads MKL)
 import torch
 
 matplotlib.use("Agg")   # no display on CI; figures are written to files

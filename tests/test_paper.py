@@ -16,15 +16,11 @@ TOLERANCE = 0.05
 PAPER = {"before": 1.81, "simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
 
 MISSES = {
-    "before": "measured 1.629 (seed 0; paper 1.81): the off-line design on the actual plant. "
+    "before": "measured 1.633 (seed 0; paper 1.81): the off-line design on the actual plant. "
               "Its controllers read the sensor states and raise the section-4 currents on the "
-              "actual plant (mean 21 vs 13 A/m^2 on the nominal model), which corrects part "
+              "actual plant (mean 22 vs 13 A/m^2 on the nominal model), which corrects most "
               "of the model error; the nominal optimum flown open-loop on the actual plant "
               "gives 1.805, near the paper's value.",
-    "bootstrapped": "measured 1.436 (seed 0; paper 1.51): Case 3's second improvement of "
-                    "sensor 4 (step 300) already brings the exit Mach to 1.443, and the "
-                    "upstream improvements leave it at 1.44; the 9-point mean cost closes "
-                    "79% of the gap to the optimum.",
 }
 """Stage -> why it misses, with the measured value (update both with the method)."""
 

@@ -30,7 +30,9 @@ def code(*modules):
     Snakemake tracks only a rule's command text; listing the modules a step runs makes
     an edit of the plant rerun the plant's descendants and nothing else.
     """
-    return [f"src/mhd_repro/{m.replace('.', '/')}.py" for m in modules]
+    # The package's __init__ sets process-wide numerics (MKL_CBWR): every step depends on it.
+    return ["src/mhd_repro/__init__.py"] + [
+        f"src/mhd_repro/{m.replace('.', '/')}.py" for m in modules if m != "__init__"]
 
 
 def sections(*names):
