@@ -32,20 +32,17 @@ def steps(config) -> int:
 
 
 def bootstrapped_targets(learner: Learner, sensor: int, tuples: list[tuple]) -> list[Sample]:
-    """Eq. 18: U_i + Q(i+1)(w_{i+1}, policy_{i+1}(w_{i+1})) for the stored tuples of sensor i."""
-    if not tuples:
-        return []
+    """Eq. 18: U_i + Q(i+1)(w_{i+1}, policy_{i+1}(w_{i+1})) for the stored tuples of sensor i
+    (U_i alone where the pass choked in section i and has no w_{i+1})."""
     downstream = sensor + 1
-    flown = [tp for tp in tuples if tp[3] is not None]
-    q_next = {}
+    q_next = np.zeros(len(tuples))
+    flown = [k for k, tp in enumerate(tuples) if tp[3] is not None]
     if flown:
-        w_next = np.stack([tp[3] for tp in flown])
+        w_next = np.stack([tuples[k][3] for k in flown])
         z_next = policy_log_alpha(learner.controllers[downstream], w_next)
         with torch.no_grad():
-            values = learner.q_networks[downstream](t(w_next), t(z_next)).numpy()
-        q_next = {id(tp): v for tp, v in zip(flown, values)}
-    return [Sample(w, z, float(u + q_next.get(id(tp), 0.0))) for tp in tuples
-            for w, z, u, _ in [tp]]
+            q_next[flown] = learner.q_networks[downstream](t(w_next), t(z_next)).numpy()
+    return [Sample(w, z, float(u + q)) for (w, z, u, _), q in zip(tuples, q_next)]
 
 
 def learn(learner: Learner) -> None:
