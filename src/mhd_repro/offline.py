@@ -72,9 +72,7 @@ def best_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray
     """
     currents = np.geomspace(scan[0], scan[1], int(scan[2]))
     n, m = len(altitude_km), len(currents)
-    inlet = np.repeat(plant.inlet(altitude_km, mach), m, axis=0)
-    profile = np.repeat(np.tile(currents, n)[:, None], plant.config.channel.groups, axis=1)
-    cost = plant.run(inlet, profile).cost.reshape(n, m)
+    cost = plant.uniform_costs(plant.inlet(altitude_km, mach), currents)
     k = np.clip(np.argmin(cost, axis=1), 1, m - 2)
     rows = np.arange(n)
     c0, c1, c2 = cost[rows, k - 1], cost[rows, k], cost[rows, k + 1]

@@ -40,6 +40,7 @@ import pandas as pd
 from scipy.optimize import minimize
 
 from .config import Config, load_config
+from .flight import verification_points
 from .gradient import CostGradientKernel
 from .plant import Plant
 from .reference import reference_pass
@@ -96,24 +97,14 @@ class OptimumResult:
     """J of the start profile."""
 
 
-def verification_points(config: Config) -> np.ndarray:
-    """(9, 2) (altitude km, flight Mach) of Eq. 20, altitude-major."""
-    v = config.raw["verification"]
-    return np.array([(h, m) for h in v["altitude_km"] for m in v["mach"]], float)
-
-
 def best_uniform_current(plant: Plant, inlet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Best uniform j_b (A/m^2) and its cost for each inlet state (batch, 4) by a scan."""
     lim = plant.config.limits
     grid = np.unique(np.concatenate([[lim.current_min], np.geomspace(
         max(lim.current_min, 0.1), lim.current_max, UNIFORM_SCAN)]))
-    inlet = np.atleast_2d(inlet)
-    groups = plant.config.channel.groups
-    result = plant.run(np.repeat(inlet, len(grid), axis=0),
-                       np.repeat(np.tile(grid, len(inlet))[:, None], groups, axis=1))
-    cost = result.cost.reshape(len(inlet), len(grid))
+    cost = plant.uniform_costs(inlet, grid)
     best = np.argmin(cost, axis=1)
-    return grid[best], cost[np.arange(len(inlet)), best]
+    return grid[best], cost[np.arange(len(cost)), best]
 
 
 def optimise_pass(plant: Plant, inlet: np.ndarray, x0: np.ndarray | None = None,
@@ -209,7 +200,7 @@ def _log(message: str) -> None:
 
 def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.DataFrame]:
     """All optima of the reference: the metrics (for optimum.json) and the currents table."""
-    points = verification_points(config)
+    points = np.column_stack(verification_points(config))   # (9, 2): altitude km, Mach
     plants = {kind: Plant(config, kind) for kind in Plant.KINDS}
     rng = np.random.default_rng(config.seed)
     threads = threads or numba.config.NUMBA_NUM_THREADS

@@ -410,6 +410,15 @@ class Plant:
             x=np.linspace(0.0, ch.length, ch.groups + 1) if profiles else None,
             profiles=seg.states if profiles else None)
 
+    def uniform_costs(self, inlet: np.ndarray, currents) -> np.ndarray:
+        """(batch, m) cost J of each inlet state (batch, 4) under each uniform current
+        (m,) A/m^2 in all groups: the scans that start the design and the optimiser."""
+        inlet = np.atleast_2d(inlet)
+        currents = np.asarray(currents, float)
+        n, m = len(inlet), len(currents)
+        profile = np.repeat(np.tile(currents, n)[:, None], self.config.channel.groups, axis=1)
+        return self.run(np.repeat(inlet, m, axis=0), profile).cost.reshape(n, m)
+
     def fly(self, altitude_km, mach, currents, profiles: bool = False) -> PassResult:
         """Passes at flight conditions (km, Mach) with the given currents (batch, groups)."""
         currents = np.atleast_2d(currents)
