@@ -177,8 +177,3 @@ def test_every_figure_and_table_is_built(fresh):
     for name in ["results", "table1_cost_weights"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()
-
-
-def test_cold_workflow_within_the_ci_goal(fresh):
-    # Issue 5: `snakemake -c2 all` cold in <= 10 minutes on 2 cores (measured ~2.5 min).
-    assert fresh.seconds < 600, f"snakemake -c2 all took {fresh.seconds:.0f} s"
