@@ -193,6 +193,11 @@ SERIAL_BATCH = 32
 """Batches smaller than this run on the calling thread."""
 
 
+def total_enthalpy(w: np.ndarray, gamma: float) -> np.ndarray:
+    """h0 = gamma/(gamma-1) P/rho + v^2/2 of states w (..., 4), J/kg."""
+    return gamma / (gamma - 1.0) * w[..., 2] / w[..., 0] + 0.5 * w[..., 1] ** 2
+
+
 def mach_number(w: np.ndarray, gamma: float) -> np.ndarray:
     """Mach number of states w (..., >= 3): M = v / sqrt(gamma P / rho)."""
     return w[..., 1] / np.sqrt(gamma * w[..., 2] / w[..., 0])
@@ -409,6 +414,24 @@ class Plant:
             sensor_mach=mach_number(sensor_states, self.gamma), section_utility=utility,
             x=np.linspace(0.0, ch.length, ch.groups + 1) if profiles else None,
             profiles=seg.states if profiles else None)
+
+    def power_budget(self, segment: Segment, currents: np.ndarray) -> dict[str, float]:
+        """Mass flow (kg/s), beam and extracted electrical power (W) of one pass (batch 1).
+
+        The electrical power comes from the energy balance over the length flown:
+        P_electrical = P_beam - mdot (h0(x_end) - h0(0)).
+        """
+        ch = self.config.channel
+        inlet, end = segment.states[0, 0], segment.end_state[0]
+        mass_flow = inlet[0] * inlet[1] * ch.area
+        x_end = segment.x_choke[0] if segment.choked[0] else ch.length
+        edges = np.arange(ch.groups + 1) * self.group_length
+        lit = np.clip(x_end - edges[:-1], 0.0, self.group_length)   # length of each group flown
+        q_beam = self.config.plasma.beam_energy / ch.beam_path         # Q_b / j_b, V/m
+        beam = q_beam * ch.area * float(np.sum(self.clip_currents(currents) * lit))
+        delta_h0 = total_enthalpy(end, self.gamma) - total_enthalpy(inlet, self.gamma)
+        return {"mass_flow": float(mass_flow), "beam_power": beam,
+                "electrical_power": beam - float(mass_flow * delta_h0)}
 
     def uniform_costs(self, inlet: np.ndarray, currents) -> np.ndarray:
         """(batch, m) cost J of each inlet state (batch, 4) under each uniform current

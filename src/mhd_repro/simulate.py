@@ -23,7 +23,7 @@ import numpy as np
 
 from .atmosphere import ALTITUDE_RANGE_M
 from .config import Config, load_config
-from .plant import Plant, PassResult, Segment, mach_number
+from .plant import Plant, PassResult, mach_number
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -87,24 +87,6 @@ def check_flight_condition(altitude_km: float, mach: float) -> None:
     if not (math.isfinite(mach) and mach > 1.0):
         raise ValueError(f"--mach {mach:g}: the flight Mach number must be > 1 "
                          "(the channel model is supersonic)")
-
-
-def power_budget(plant: Plant, segment: Segment, currents: np.ndarray) -> dict[str, float]:
-    """Mass flow (kg/s), beam and extracted electrical power (W) of one pass (batch 1)."""
-    ch, g = plant.config.channel, plant.gamma
-    inlet, end = segment.states[0, 0], segment.end_state[0]
-    mass_flow = inlet[0] * inlet[1] * ch.area
-
-    def h0(w):
-        return g / (g - 1.0) * w[2] / w[0] + 0.5 * w[1] ** 2
-
-    x_end = segment.x_choke[0] if segment.choked[0] else ch.length
-    edges = np.arange(ch.groups + 1) * plant.group_length
-    lit = np.clip(x_end - edges[:-1], 0.0, plant.group_length)   # length of each group flown
-    q_beam = plant.config.plasma.beam_energy / ch.beam_path         # Q_b / j_b, V/m
-    beam = q_beam * ch.area * float(np.sum(plant.clip_currents(currents) * lit))
-    return {"mass_flow": float(mass_flow), "beam_power": beam,
-            "electrical_power": beam - float(mass_flow * (h0(end) - h0(inlet)))}
 
 
 def _num(x) -> float | None:
@@ -171,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     plant = Plant(config, args.plant)
     inlet = plant.inlet(args.altitude, args.mach)
     result = plant.run(inlet, currents[None], profiles=args.profile)
-    budget = power_budget(plant, plant.propagate(inlet, currents[None]), currents)
+    budget = plant.power_budget(plant.propagate(inlet, currents[None]), currents)
     out = summary(result, budget, plant.gamma)
     print(json.dumps(out) if args.json else _human(args, out, config, currents))
     return 0

@@ -31,7 +31,7 @@ import numpy as np
 
 from .config import Config, from_mapping, load_config
 from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
-from .plant import Plant, mach_number
+from .plant import Plant, mach_number, total_enthalpy
 from .reference import reference_pass
 
 CURRENT_RANGE = (1.0, 100.0)
@@ -127,11 +127,6 @@ def error_summary(plant_result, ref: dict[str, np.ndarray]) -> dict[str, float]:
     return out
 
 
-def total_enthalpy(w: np.ndarray, gamma: float) -> np.ndarray:
-    """h0 = gamma/(gamma-1) P/rho + v^2/2 of states w (..., 4), J/kg."""
-    return gamma / (gamma - 1.0) * w[..., 2] / w[..., 0] + 0.5 * w[..., 1] ** 2
-
-
 def conductivity(w: np.ndarray, config: Config) -> np.ndarray:
     """sigma = e n_e muN / N with N = rho / m_air, of states w (..., 4), S/m."""
     return (ELEMENTARY_CHARGE * config.plasma.mobility_density * AIR_MOLECULE_MASS
@@ -163,8 +158,8 @@ def conservation_residuals(plant: Plant, inlet: np.ndarray, currents: np.ndarray
 def power_budget(plant: Plant, altitude_km: float, mach: float, current: float) -> dict:
     """Mass flow, beam power and extracted electrical power of one uniform-current pass.
 
-    P_el is derived from the energy balance, int P_el A dx = int Q_b A dx - mdot delta h0,
-    and cross-checked by the trapezoidal rule on the group-boundary profile.
+    P_el is derived from the energy balance (``Plant.power_budget``) and cross-checked by
+    the trapezoidal rule on the group-boundary profile.
     """
     cfg = plant.config
     ch = cfg.channel
@@ -174,18 +169,13 @@ def power_budget(plant: Plant, altitude_km: float, mach: float, current: float) 
     if seg.choked[0]:
         raise ValueError("the power budget needs a pass that does not choke")
     w = seg.states[0]
-    mass_flow = w[0, 0] * w[0, 1] * ch.area
-    q_beam = cfg.plasma.beam_energy / ch.beam_path * currents      # Q_b = j_b eps_b / Z, W/m^3
-    beam_power = float(np.sum(q_beam) * ch.area * plant.group_length)
-    current_term = cfg.cost.r1 * ch.group_beam_area ** 2 * plant.group_length * np.sum(currents ** 2)
-    delta_h0 = (seg.cost_integral[0, -1] - current_term) / cfg.cost.q1
-    electrical = beam_power - mass_flow * delta_h0
+    budget = plant.power_budget(seg, currents[0])
     sigma = conductivity(w, cfg)
     p_el = ch.load_factor * (1 - ch.load_factor) * sigma * w[:, 1] ** 2 * ch.magnetic_field ** 2
     quadrature = float(np.trapezoid(p_el, dx=plant.group_length) * ch.area)
     return {"altitude_km": altitude_km, "mach": mach, "current": current,
-            "mass_flow_kg_s": float(mass_flow), "beam_power_W": beam_power,
-            "electrical_power_W": float(electrical),
+            "mass_flow_kg_s": budget["mass_flow"], "beam_power_W": budget["beam_power"],
+            "electrical_power_W": budget["electrical_power"],
             "electrical_power_trapezoid_W": quadrature,
             "exit_mach": float(mach_number(seg.states[0, -1], plant.gamma))}
 
