@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from .networks import DTYPE, Controller
-from .plant import Plant
+from .plant import Plant, mach_number
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,12 @@ class Rollout:
     def cost(self) -> np.ndarray:
         """(batch,) cost from sensor ``start`` to the exit."""
         return self.cost_to_go[:, self.start]
+
+
+def exit_mach(episode: Rollout, plant: Plant) -> np.ndarray:
+    """(batch,) exit Mach number of closed-loop passes; M_choke where the flow choked."""
+    return np.where(episode.choked, plant.config.limits.choke_mach,
+                    mach_number(episode.states[:, -1], plant.gamma))
 
 
 def policy_log_alpha(controller: Controller, w: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .closed_loop import policy_log_alpha, rollout, section_currents
+from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
 from .config import Config, load_config
 from .fitting import minimise, split
 from .flight import report_index, verification_points
@@ -120,7 +120,7 @@ class Design:
 
 
 def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, generator,
-                  refit_statistics: bool) -> dict:
+                  refit_statistics: bool, gamma: float) -> dict:
     """Fit predictor i on samples; returns held-out errors against a mean-increment baseline."""
     w, z, w_next, u = t(w), t(z), t(w_next), t(u)
     inc = state_features(w_next) - state_features(w)
@@ -137,7 +137,7 @@ def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, genera
         err = predictor.standardised(w[held], z[held]) - target[held]
         trivial = target[held] - target[train].mean(0)
         w_hat, _ = predictor(w[held], z[held])
-        mach_err = (mach_number(w_hat.numpy(), 1.4) - mach_number(w_next[held].numpy(), 1.4))
+        mach_err = (mach_number(w_hat.numpy(), gamma) - mach_number(w_next[held].numpy(), gamma))
     return {"held_out_rms": err.pow(2).mean(0).sqrt().tolist(),
             "trivial_rms": trivial.pow(2).mean(0).sqrt().tolist(),
             "next_mach_rms": float(np.sqrt(np.mean(mach_err ** 2))),
@@ -239,7 +239,8 @@ def run_design(config: Config) -> Design:
                        section_integral(plant, i, w_next[keep], u[keep]))
                 data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
                 fit = fit_predictor(predictors[i], *data, settings, gen,
-                                    refit_statistics=(sweep == 0 and rnd == 0))
+                                    refit_statistics=(sweep == 0 and rnd == 0),
+                                    gamma=plant.gamma)
                 predicted = design_controller(controllers[i], predictors[i], value_next, w,
                                               centre, spread, settings["design_iterations"])
                 centre = policy_log_alpha(controllers[i], w)
@@ -272,9 +273,7 @@ def evaluate(config: Config, controllers: list[Controller]) -> dict:
     for kind in Plant.KINDS:
         plant = Plant(config, kind)
         r = rollout(plant, controllers, plant.inlet(alt, mach))
-        exit_mach = np.where(r.choked, config.limits.choke_mach,
-                             mach_number(r.states[:, -1], plant.gamma))
-        out[kind] = {"exit_mach": exit_mach.tolist(), "cost": r.cost.tolist(),
+        out[kind] = {"exit_mach": exit_mach(r, plant).tolist(), "cost": r.cost.tolist(),
                      "choked": r.choked.tolist(), "mean_cost": float(np.mean(r.cost)),
                      "currents": r.currents.tolist()}
     return out

@@ -17,13 +17,14 @@ import numpy as np
 import torch
 
 from ..closed_loop import Rollout, rollout
+from ..closed_loop import exit_mach as rollout_exit_mach
 from ..config import Config
 from ..flight import exploration_offset, flight, report_index, verification_points
 from ..levenberg_marquardt import (Damping, flat_parameters, functional, lm_fit, lm_step,
                                    set_flat_parameters)
 from ..networks import Controller, QNetwork, state_features, tensor as t
 from ..offline import load_design
-from ..plant import Plant, mach_number
+from ..plant import Plant
 from ..progress import Progress
 from ..qinit import load_q_networks
 
@@ -94,8 +95,7 @@ class Learner:
         alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
         episode = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach), 0,
                           offset[None])
-        exit_mach = (self.config.limits.choke_mach if episode.choked[0]
-                     else float(mach_number(episode.states[0, -1], self.plant.gamma)))
+        exit_mach = float(rollout_exit_mach(episode, self.plant)[0])
         self.flight_log.append({"step": self.step, "altitude_km": float(alt), "mach": float(mach),
                                 "explored_section": explored + 1, "exit_mach": exit_mach,
                                 "choked": bool(episode.choked[0]),
@@ -174,8 +174,7 @@ class Learner:
         """Exit Mach and cost at the 9 points, actual plant, no exploration."""
         alt, mach = verification_points(self.config)
         r = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach))
-        exit_mach = np.where(r.choked, self.config.limits.choke_mach,
-                             mach_number(r.states[:, -1], self.plant.gamma))
+        exit_mach = rollout_exit_mach(r, self.plant)
         return {"rollout": r, "exit_mach": exit_mach, "cost": r.cost,
                 "report_exit_mach": float(exit_mach[report_index(self.config)]),
                 "mean_cost": float(np.mean(r.cost))}
