@@ -16,11 +16,19 @@ TOLERANCE = 0.05
 PAPER = {"before": 1.81, "simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
 
 MISSES = {
-    "before": "measured 1.633 (seed 0; paper 1.81): the off-line design on the actual plant. "
+    "before": "measured 1.624 (seed 0; paper 1.81): the off-line design on the actual plant. "
               "Its controllers read the sensor states and raise the section-4 currents on the "
-              "actual plant (mean 22 vs 13 A/m^2 on the nominal model), which corrects most "
+              "actual plant (mean 23 vs 13 A/m^2 on the nominal model), which corrects most "
               "of the model error; the nominal optimum flown open-loop on the actual plant "
               "gives 1.805, near the paper's value.",
+    "sequential": "measured 1.494 (seed 0; paper 1.44): Case 2 reaches 1.449 after sensor 4's "
+                  "second improvement, and the upstream improvements of sensors 3-1 bring it "
+                  "back to 1.49; the learning is sensitive to last-bit changes (the fast-math "
+                  "build of the same code gave 1.484), so one seed decides little.",
+    "bootstrapped": "measured 1.450 (seed 0; paper 1.51): Case 3 overshoots at sensor 4's "
+                    "second improvement (1.439) and stays there; its 9-point mean cost ends "
+                    "at -5.967 (29% of the gap to the optimum closed). The fast-math build of "
+                    "the same code gave 1.477.",
 }
 """Stage -> why it misses, with the measured value (update both with the method)."""
 

@@ -34,8 +34,11 @@ from .atmosphere import inlet_state
 from .config import Config
 from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
 
-# Fast-math without 'nnan'/'ninf': the choke detection relies on seeing NaN and inf.
-_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# No fast-math: with it (even without 'nnan'/'ninf') a kernel compiled in the running
+# process and the same kernel loaded from numba's cache gave results differing in the last
+# bits, so a fresh clone's first run differed from its second and training amplified that
+# into a different design. Exact IEEE arithmetic costs ~10% of throughput.
+_FAST = False
 
 # Layout of the constants vector the kernels read.
 (_GAMMA, _SIGMA, _B2, _K, _QB, _ION, _Q1, _R1AG2, _MC2, _RELAX, _TRANS, _NEAR, _HMAX, _CHOKE,
