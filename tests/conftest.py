@@ -2,11 +2,11 @@
 habit). Matplotlib style, open figures, torch's default dtype and thread count are
 process-wide; a test that changes them must not leak into the next one."""
 
+import mhd_repro  # noqa: F401  (first: fixes numpy's, torch's and MKL's code paths as they load)
+
 import matplotlib
 import matplotlib.pyplot as plt
 import pytest
-
-import mhd_repro  # noqa: F401  (sets MKL_CBWR before torch loads MKL)
 import torch
 
 matplotlib.use("Agg")   # no display on CI; figures are written to files

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from . import numerics
 from .config import ConfigError
 
 PROG = "mhd-repro"
@@ -29,6 +30,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "qinit": ("mhd_repro.qinit", "Q-network initialisation from the design (Eq. 7)"),
     "online": ("mhd_repro.online.stage", "on-line Q-learning on the actual plant (Cases 1-3)"),
     "sweep-tables": ("mhd_repro.sweeps", "tables of a seed x model-error sweep"),
+    "seed-statistics": ("mhd_repro.seeds", "the results table over the config's seeds"),
+    "plot-learning": ("mhd_repro.plots.learning",
+                      "learning curves of the three cases over the config's seeds"),
     "plot-sweeps": ("mhd_repro.plots.sweeps", "figures of a seed x model-error sweep"),
     "plot-online": ("mhd_repro.plots.online", "Figs. 4-9 of one on-line case, from its results"),
     "plot-offline": ("mhd_repro.plots.offline", "the off-line design figure, from saved results"),
@@ -36,7 +40,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 """Sub-command -> (module, one-line help)."""
 
-EXPECTED_ERRORS = (ValueError, ConfigError, FileNotFoundError, OSError)
+EXPECTED_ERRORS = (ValueError, ConfigError, FileNotFoundError, OSError,
+                   numerics.NonPortableError)
 
 
 class UsageError(Exception):
@@ -95,7 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser(command if command in COMMANDS else None)
         args = parser.parse_args(argv)
         _warn_if_not_editable()
-        return int(_stage(args.command).run(args) or 0)
+        stage = _stage(args.command)
+        numerics.require()      # the libraries the stage loaded run the portable paths
+        return int(stage.run(args) or 0)
     except UsageError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2

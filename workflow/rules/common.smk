@@ -30,9 +30,11 @@ def code(*modules):
     Snakemake tracks only a rule's command text; listing the modules a step runs makes
     an edit of the plant rerun the plant's descendants and nothing else.
     """
-    # The package's __init__ sets process-wide numerics (MKL_CBWR): every step depends on it.
-    return ["src/mhd_repro/__init__.py"] + [
-        f"src/mhd_repro/{m.replace('.', '/')}.py" for m in modules if m != "__init__"]
+    # The package's __init__ pins the libraries' code paths (numerics.py) before they load:
+    # every step depends on both.
+    return ["src/mhd_repro/__init__.py", "src/mhd_repro/numerics.py"] + [
+        f"src/mhd_repro/{m.replace('.', '/')}.py" for m in modules
+        if m not in ("__init__", "numerics")]
 
 
 def sections(*names):

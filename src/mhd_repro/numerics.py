@@ -1,0 +1,151 @@
+"""Portable arithmetic: the same bits on any x86-64 CPU, whatever the environment says.
+
+The off-line design's training turns a last-bit difference into a different design, and
+the on-line learning turns that into ~0.03 in exit Mach, so every library that picks its
+code path by CPU, or by an environment variable, is pinned to one path here. Each was
+found by running the stages under the AVX2 code paths (``MKL_ENABLE_INSTRUCTIONS=AVX2
+ATEN_CPU_CAPABILITY=avx2 NUMBA_CPU_NAME=haswell NPY_DISABLE_CPU_FEATURES=X86_V4``) and
+comparing their outputs bit for bit (``tests/test_portability.py``):
+
+- MKL, torch's BLAS and LAPACK, picks its kernels by CPU and, in its default mode, by
+  memory alignment: ``MKL_CBWR=COMPATIBLE,STRICT`` fixes one branch that every x86-64 CPU
+  runs (MKL then ignores ``MKL_ENABLE_INSTRUCTIONS``), independent of alignment.
+- torch's element-wise and reduction kernels (exp, sigmoid, sum) come in default, AVX2
+  and AVX-512 builds whose vectorised maths differ in the last bits:
+  ``ATEN_CPU_CAPABILITY=default`` takes the scalar build on every CPU.
+- numpy's ufuncs dispatch to X86_V3 (AVX2) and X86_V4 (AVX-512) loops whose float64
+  exp, log and power differ in the last bits from each other and from the baseline:
+  ``NPY_ENABLE_CPU_FEATURES=X86_V2`` keeps the baseline loops (the features numpy 2.4
+  requires anyway). numpy 2.4 ignores the pre-2.4 names AVX512F, AVX512_SKX, ... in
+  ``NPY_DISABLE_CPU_FEATURES``; only its group names (X86_V4) change the dispatch.
+- numpy's and scipy's OpenBLAS (numpy's matrix products and lstsq; scipy's L-BFGS-B
+  in the optimum and LSODA in the reference, which call BLAS ddot and daxpy) pick their
+  kernels by CPU: ``OPENBLAS_CORETYPE=Haswell`` takes the AVX2 kernels on every CPU that
+  has AVX2 and FMA. Where the machine sets ``OPENBLAS_CORETYPE`` itself (some do, because
+  older OpenBLAS builds crash or compute wrong results on their CPUs), it is left alone,
+  and so is a CPU without AVX2: there the optimum and the reference may differ in their
+  last bits from the committed results.
+- numba's kernels are compiled without fast-math, so LLVM neither reassociates nor fuses
+  multiply-adds: AVX2 and AVX-512 builds (``NUMBA_CPU_NAME``) give the same bits.
+- Threads: every training stage runs torch and MKL on one thread; numba's parallel
+  kernels split the batch, never a sum.
+
+What remains is glibc's libm (exp, log, pow), which every library above calls on its
+scalar path; glibc picks an FMA build of them on CPUs with AVX2 and FMA (x86-64-v3: Intel
+since 2013, AMD since 2015). Older CPUs, other operating systems or architectures, other
+glibc, torch or numpy versions may differ in the last bits.
+
+:func:`configure` runs when the package is imported, before numpy or torch load;
+:func:`check` tells whether the libraries really run so (a library loaded before the
+package keeps the settings it was loaded with).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+import warnings
+
+import_order_hint = "import mhd_repro before numpy and torch"
+
+SETTINGS = {
+    "MKL_CBWR": "COMPATIBLE,STRICT",
+    "ATEN_CPU_CAPABILITY": "default",
+    "NPY_ENABLE_CPU_FEATURES": "X86_V2",
+}
+"""Environment variables forced at import, over whatever the environment says."""
+
+OPENBLAS_CORE = "Haswell"
+"""OpenBLAS kernels pinned where OPENBLAS_CORETYPE is unset and the CPU has AVX2 and FMA."""
+
+CLEARED = ("NPY_DISABLE_CPU_FEATURES",)
+"""Variables removed at import: numpy refuses to start with both ENABLE and DISABLE set."""
+
+MKL_CBWR_BRANCH_ALL = -1
+MKL_CBWR_COMPATIBLE_STRICT = 0x10003
+"""``mkl_cbwr_get(MKL_CBWR_ALL)`` in COMPATIBLE branch with the STRICT flag (mkl.h)."""
+
+
+def configure() -> None:
+    """Force the portable settings into this process's environment (and its children's).
+
+    Warns if numpy or torch were imported before: they read these variables when they load.
+    """
+    loaded = [name for name in ("numpy", "torch") if name in sys.modules]
+    for name in CLEARED:
+        os.environ.pop(name, None)
+    os.environ.update(SETTINGS)
+    if "OPENBLAS_CORETYPE" not in os.environ and {"avx2", "fma"} <= cpu_flags():
+        os.environ["OPENBLAS_CORETYPE"] = OPENBLAS_CORE
+    if loaded:
+        problems = check()
+        if problems:
+            warnings.warn(f"{', '.join(loaded)} loaded before mhd_repro, so their arithmetic "
+                          f"may differ across CPUs ({'; '.join(problems)}): "
+                          f"{import_order_hint}", RuntimeWarning, stacklevel=3)
+
+
+def cpu_flags() -> set[str]:
+    """The CPU's feature flags as Linux lists them (empty where /proc/cpuinfo is not)."""
+    try:
+        with open("/proc/cpuinfo") as info:
+            for line in info:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def check() -> list[str]:
+    """The libraries loaded in this process that do not run the portable code paths.
+
+    Returns one line per problem; an empty list means numpy (if loaded) dispatches its
+    baseline loops, torch (if loaded) runs its default kernels and MKL its COMPATIBLE,
+    STRICT branch.
+    """
+    problems = []
+    if "numpy" in sys.modules:
+        from numpy.lib.introspect import opt_func_info
+
+        target = opt_func_info(func_name="^exp$", signature="float64")["exp"]["dd"]["current"]
+        if not target.startswith("baseline"):
+            problems.append(f"numpy's float64 exp dispatches to {target}, not its baseline")
+    if "torch" in sys.modules:
+        torch = sys.modules["torch"]
+        capability = torch.backends.cpu.get_cpu_capability()
+        if capability != "DEFAULT":
+            problems.append(f"torch's CPU capability is {capability}, not DEFAULT")
+        branch = mkl_cbwr()
+        if branch is not None and branch != MKL_CBWR_COMPATIBLE_STRICT:
+            problems.append(f"MKL's reproducibility branch is {branch:#x}, not "
+                            f"COMPATIBLE,STRICT ({MKL_CBWR_COMPATIBLE_STRICT:#x})")
+    return problems
+
+
+def mkl_cbwr() -> int | None:
+    """MKL's CNR setting as ``mkl_cbwr_get(MKL_CBWR_ALL)`` returns it, or None if torch
+    carries no MKL. Asking makes MKL read ``MKL_CBWR`` if it has not yet."""
+    import torch
+
+    library = os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so")
+    try:
+        get = ctypes.CDLL(library).mkl_serv_cbwr_get
+    except (OSError, AttributeError):
+        return None
+    get.restype, get.argtypes = ctypes.c_int, [ctypes.c_int]
+    return int(get(MKL_CBWR_BRANCH_ALL))
+
+
+class NonPortableError(RuntimeError):
+    """This process does not run the portable code paths."""
+
+
+def require() -> None:
+    """Raise NonPortableError unless this process runs the portable code paths (every
+    stage checks before it computes)."""
+    problems = check()
+    if problems:
+        raise NonPortableError("non-portable arithmetic: " + "; ".join(problems)
+                           + f" ({import_order_hint})")

@@ -1,0 +1,79 @@
+"""Portable arithmetic (numerics.py): the package pins numpy's, torch's, MKL's and
+OpenBLAS's code paths as it loads, over whatever the environment says, and says so when
+it loaded too late to.
+
+The end-to-end check that this makes the stages bit-identical under the AVX2 code paths
+is tests/test_portability.py."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from mhd_repro import cli, numerics
+
+HOSTILE = {"MKL_CBWR": "AUTO", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+           "ATEN_CPU_CAPABILITY": "avx512", "NPY_DISABLE_CPU_FEATURES": "X86_V4",
+           "NUMBA_CPU_NAME": "haswell"}
+"""An environment that asks every library for another code path."""
+
+PROBE = ("import json, os; import mhd_repro; import numpy, torch; "
+         "from mhd_repro import numerics; "
+         "print(json.dumps({'problems': numerics.check(), 'mkl': numerics.mkl_cbwr(), "
+         "'capability': torch.backends.cpu.get_cpu_capability(), "
+         "'env': {k: os.environ.get(k) for k in ['MKL_CBWR', 'ATEN_CPU_CAPABILITY', "
+         "'NPY_ENABLE_CPU_FEATURES', 'NPY_DISABLE_CPU_FEATURES']}}))")
+
+
+def probe(code: str, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], env={**os.environ, **env},
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_the_package_overrides_what_the_environment_asks_for():
+    done = probe(PROBE, **HOSTILE)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout)
+    assert seen["problems"] == []
+    assert seen["capability"] == "DEFAULT"
+    assert seen["mkl"] == numerics.MKL_CBWR_COMPATIBLE_STRICT
+    assert seen["env"] == {**numerics.SETTINGS, "NPY_DISABLE_CPU_FEATURES": None}
+
+
+def test_libraries_loaded_before_the_package_are_reported():
+    code = ("import warnings, numpy, torch; torch.sigmoid(torch.ones(3)); "
+            "warnings.simplefilter('error'); import mhd_repro")
+    done = probe(code, ATEN_CPU_CAPABILITY="avx2")
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert "RuntimeWarning" in last and "import mhd_repro before numpy and torch" in last
+    assert "torch's CPU capability is AVX2" in last
+
+
+def test_this_test_process_runs_the_portable_paths():
+    # conftest imports mhd_repro first: every in-process test computes portably.
+    assert numerics.check() == []
+
+
+def test_openblas_is_pinned_only_where_the_machine_leaves_it(monkeypatch):
+    monkeypatch.delenv("OPENBLAS_CORETYPE", raising=False)
+    numerics.configure()
+    if {"avx2", "fma"} <= numerics.cpu_flags():
+        assert os.environ["OPENBLAS_CORETYPE"] == numerics.OPENBLAS_CORE
+    else:
+        assert "OPENBLAS_CORETYPE" not in os.environ
+    # A value the machine set (some do, for OpenBLAS builds that fail on their CPU) stays.
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Zen")
+    numerics.configure()
+    assert os.environ["OPENBLAS_CORETYPE"] == "Zen"
+
+
+def test_a_stage_refuses_to_run_on_non_portable_arithmetic(monkeypatch, capsys):
+    monkeypatch.setattr(numerics, "check", lambda: ["torch's CPU capability is AVX2"])
+    with pytest.raises(numerics.NonPortableError, match="AVX2"):
+        numerics.require()
+    assert cli.main(["simulate", "--altitude", "30", "--mach", "8", "--current", "11"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mhd-repro: error: non-portable arithmetic")
