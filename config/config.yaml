@@ -75,6 +75,7 @@ offline:                       # spec section 5: predictive control + DP on the 
   design_iterations: 150       # L-BFGS iterations of each controller design
   held_out: 0.2                # fraction of samples held out to report fit errors
   baseline_currents: [1.0, 150.0, 60]   # uniform-current scan (min, max, count; log-spaced), A/m^2
+  baseline_grid: [13, 9]       # the scan's flight conditions: altitudes x Machs over the envelope (interpolated between)
   q_samples_per_sensor: 4000   # Eq. 7 samples for the Q-network initialisation
 
 exploration: 0.2               # Eqs. 8-9: alpha x (1 + eps), eps uniform in [-0.2, 0.2]

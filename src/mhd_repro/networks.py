@@ -86,9 +86,13 @@ class Controller(nn.Module):
         self.register_buffer("basis", gaussian_basis(groups))
         self.current_max = current_max
 
+    def inputs(self, w: torch.Tensor) -> torch.Tensor:
+        """(batch, 4) w -> (batch, 4) standardised features, the trainable layers' input."""
+        return self.features(state_features(w))
+
     def log_alpha(self, w: torch.Tensor) -> torch.Tensor:
         """(batch, 4) w -> (batch, N) z = log alpha."""
-        return self.net(self.features(state_features(w)))
+        return self.net(self.inputs(w))
 
     def currents(self, log_alpha: torch.Tensor) -> torch.Tensor:
         """(batch, N) log alpha -> (batch, groups) j_b = sum_j alpha_j phi_j(k), A/m^2 (Eq. 4)."""
@@ -108,10 +112,14 @@ class QNetwork(nn.Module):
         self.target = Standardizer(1)
         self.net = _mlp(4 + N_BASIS, hidden, 1, generator)
 
+    def inputs(self, w: torch.Tensor, log_alpha: torch.Tensor) -> torch.Tensor:
+        """(batch, 4 + N) standardised (w, log alpha), the trainable layers' input (fits
+        compute it once: the statistics are fixed while the weights train)."""
+        return torch.cat([self.features(state_features(w)), self.controls(log_alpha)], 1)
+
     def standardised(self, w: torch.Tensor, log_alpha: torch.Tensor) -> torch.Tensor:
         """Output in standardised target units, (batch,)."""
-        x = torch.cat([self.features(state_features(w)), self.controls(log_alpha)], 1)
-        return self.net(x)[:, 0]
+        return self.net(self.inputs(w, log_alpha))[:, 0]
 
     def forward(self, w: torch.Tensor, log_alpha: torch.Tensor) -> torch.Tensor:
         """(batch,) Q in cost units."""
@@ -127,8 +135,12 @@ class ValueNetwork(nn.Module):
         self.target = Standardizer(1)
         self.net = _mlp(4, hidden, 1, generator)
 
+    def inputs(self, w: torch.Tensor) -> torch.Tensor:
+        """(batch, 4) standardised features, the trainable layers' input."""
+        return self.features(state_features(w))
+
     def standardised(self, w: torch.Tensor) -> torch.Tensor:
-        return self.net(self.features(state_features(w)))[:, 0]
+        return self.net(self.inputs(w))[:, 0]
 
     def forward(self, w: torch.Tensor) -> torch.Tensor:
         return self.target.inverse(self.standardised(w)[:, None])[:, 0]
@@ -149,10 +161,11 @@ class SectionPredictor(nn.Module):
         self.utility = Standardizer(1)
         self.net = _mlp(4 + N_BASIS, hidden, 5, generator)
 
+    inputs = QNetwork.inputs
+
     def standardised(self, w: torch.Tensor, log_alpha: torch.Tensor) -> torch.Tensor:
         """(batch, 5): standardised feature increments and utility."""
-        x = torch.cat([self.features(state_features(w)), self.controls(log_alpha)], 1)
-        return self.net(x)
+        return self.net(self.inputs(w, log_alpha))
 
     def forward(self, w: torch.Tensor, log_alpha: torch.Tensor):
         """Returns (w_next (batch, 4), utility (batch,))."""

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.interpolate import RegularGridInterpolator
 
 from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
 from .config import Config, load_config
@@ -65,21 +66,30 @@ def uniform_log_alpha(groups: int = 25) -> np.ndarray:
 
 
 def best_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray,
-                         scan: tuple[float, float, int]) -> np.ndarray:
+                         scan: tuple[float, float, int], grid: tuple[int, int],
+                         envelope: dict) -> np.ndarray:
     """(n,) the uniform current, A/m^2, of least cost J at each flight condition.
 
-    A log-spaced scan refined by a parabola through the best three points (in log j).
+    A log-spaced scan refined by a parabola through the best three points (in log j), run
+    on a ``grid`` (altitudes x Machs) over the envelope and interpolated bilinearly in
+    (altitude, Mach, log j): the best uniform current is smooth in the flight condition,
+    and scanning every sampled condition took a quarter of the design's time.
     """
+    nodes = (np.linspace(*envelope["altitude_km"], int(grid[0])),
+             np.linspace(*envelope["mach"], int(grid[1])))
+    alt, mch = (a.ravel() for a in np.meshgrid(*nodes, indexing="ij"))
     currents = np.geomspace(scan[0], scan[1], int(scan[2]))
-    n, m = len(altitude_km), len(currents)
-    cost = plant.uniform_costs(plant.inlet(altitude_km, mach), currents)
+    n, m = len(alt), len(currents)
+    cost = plant.uniform_costs(plant.inlet(alt, mch), currents)
     k = np.clip(np.argmin(cost, axis=1), 1, m - 2)
     rows = np.arange(n)
     c0, c1, c2 = cost[rows, k - 1], cost[rows, k], cost[rows, k + 1]
     step = np.log(currents[1] / currents[0])
     denom = c0 - 2 * c1 + c2
     shift = np.where(denom > 0, 0.5 * (c0 - c2) / np.where(denom > 0, denom, 1.0), 0.0)
-    return currents[k] * np.exp(np.clip(shift, -1, 1) * step)
+    log_best = (np.log(currents[k]) + np.clip(shift, -1, 1) * step).reshape(len(nodes[0]), -1)
+    interpolate = RegularGridInterpolator(nodes, log_best)
+    return np.exp(interpolate(np.column_stack([altitude_km, mach])))
 
 
 def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
@@ -131,7 +141,8 @@ def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, genera
         predictor.utility.fit(u[:, None])
     target = torch.cat([predictor.increment(inc), predictor.utility(u[:, None])], 1)
     train, held = split(len(w), settings["held_out"], generator)
-    minimise(lambda: ((predictor.standardised(w[train], z[train]) - target[train]) ** 2).mean(),
+    x, target_train = predictor.inputs(w[train], z[train]), target[train]
+    minimise(lambda: ((predictor.net(x) - target_train) ** 2).mean(),
              predictor.net.parameters(), settings["fit_iterations"])
     with torch.no_grad():
         err = predictor.standardised(w[held], z[held]) - target[held]
@@ -154,9 +165,10 @@ def design_controller(controller: Controller, predictor: SectionPredictor, value
     Returns the predicted objective (without the trust-region term).
     """
     w, centre = t(w), t(centre)
+    x = controller.inputs(w)
 
     def predicted():
-        z = controller.log_alpha(w)
+        z = controller.net(x)
         w_next, u = predictor(w, z)
         return (u + value_next(w_next)).mean(), z
 
@@ -177,7 +189,8 @@ def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
     value.target.fit(cost[:, None])
     target = value.target(cost[:, None])[:, 0]
     train, held = split(len(w), settings["held_out"], generator)
-    minimise(lambda: ((value.standardised(w[train]) - target[train]) ** 2).mean(),
+    x, target_train = value.inputs(w[train]), target[train]
+    minimise(lambda: ((value.net(x)[:, 0] - target_train) ** 2).mean(),
              value.net.parameters(), settings["fit_iterations"])
     with torch.no_grad():
         return float((value(w[held]) - cost[held]).pow(2).mean().sqrt())
@@ -197,7 +210,8 @@ def run_design(config: Config) -> Design:
 
     altitude, mach = sample_inlets(config, rng, n)
     inlet = plant.inlet(altitude, mach)
-    base = np.log(best_uniform_current(plant, altitude, mach, settings["baseline_currents"]))
+    base = np.log(best_uniform_current(plant, altitude, mach, settings["baseline_currents"],
+                                       settings["baseline_grid"], config.raw["envelope"]))
     baseline = np.broadcast_to(base[:, None, None] + uniform_log_alpha(per)[None, None, :],
                                (n, sections, len(uniform_log_alpha(per)))).copy()
     log(f"offline: baseline uniform currents {np.exp(base).min():.1f}-{np.exp(base).max():.1f} A/m^2")
@@ -224,7 +238,8 @@ def run_design(config: Config) -> Design:
                 centre = baseline[rows, i]
                 controller = controllers[i]
                 controller.features.fit(state_features(t(w)))
-                minimise(lambda: ((controller.log_alpha(t(w)) - t(centre)) ** 2).mean(),
+                x, target = controller.inputs(t(w)), t(centre)
+                minimise(lambda: ((controller.net(x) - target) ** 2).mean(),
                          controller.net.parameters(), settings["fit_iterations"])
                 spread = settings["predictor_spread"]
             else:

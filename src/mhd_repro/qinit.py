@@ -56,7 +56,8 @@ def fit_q_network(q_net: QNetwork, w, z, q, iterations: int, held_out: float,
     q_net.target.fit(q[:, None])
     target = q_net.target(q[:, None])[:, 0]
     train, held = split(len(w), held_out, generator)
-    minimise(lambda: ((q_net.standardised(w[train], z[train]) - target[train]) ** 2).mean(),
+    x, target_train = q_net.inputs(w[train], z[train]), target[train]
+    minimise(lambda: ((q_net.net(x)[:, 0] - target_train) ** 2).mean(),
              q_net.net.parameters(), iterations)
     with torch.no_grad():
         err = q_net(w[held], z[held]) - q[held]

@@ -95,7 +95,7 @@ properties:
       x_choke_tolerance: {$ref: "#/definitions/positive"}
   offline:
     type: object
-    required: [states_per_sensor, perturbation, predictor_spread, design_rounds, design_sweeps, fit_iterations, design_iterations, held_out, baseline_currents, q_samples_per_sensor]
+    required: [states_per_sensor, perturbation, predictor_spread, design_rounds, design_sweeps, fit_iterations, design_iterations, held_out, baseline_currents, baseline_grid, q_samples_per_sensor]
     properties:
       states_per_sensor: {type: integer, minimum: 10}
       perturbation: {$ref: "#/definitions/nonnegative"}
@@ -110,6 +110,11 @@ properties:
         prefixItems: [{$ref: "#/definitions/positive"}, {$ref: "#/definitions/positive"}, {type: integer, minimum: 2}]
         minItems: 3
         maxItems: 3
+      baseline_grid:
+        type: array
+        items: {type: integer, minimum: 2}
+        minItems: 2
+        maxItems: 2
       q_samples_per_sensor: {type: integer, minimum: 10}
   exploration: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
   online:
