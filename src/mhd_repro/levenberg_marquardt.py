@@ -37,6 +37,31 @@ def functional(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor]
     return f
 
 
+def jacobian(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """J(flat_weights, x): d module(x) / d weights, shape (batch, weights), for ``functional``.
+
+    The Q networks (Linear, Sigmoid, Linear to one output) get it in closed form, with
+    the chain rule written out: the LM step needs it every time step for every network
+    being evaluated, and ``torch.func.jacrev`` (one reverse pass per sample) spent 60% of
+    the on-line stage's time on it. Other modules fall back to ``jacrev``.
+    """
+    layers = list(module.children()) if isinstance(module, torch.nn.Sequential) else []
+    if not (len(layers) == 3 and isinstance(layers[0], torch.nn.Linear)
+            and isinstance(layers[1], torch.nn.Sigmoid) and isinstance(layers[2], torch.nn.Linear)
+            and layers[2].out_features == 1):
+        return jacrev(functional(module))
+    hidden, inputs = layers[0].out_features, layers[0].in_features
+    sizes = [hidden * inputs, hidden, hidden, 1]
+
+    def jac(flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        w1, b1, w2, _ = torch.split(flat, sizes)
+        h = torch.sigmoid(x @ w1.reshape(hidden, inputs).T + b1)        # (batch, hidden)
+        d_pre = w2 * h * (1 - h)                         # d out / d (W1 x + b1), (batch, hidden)
+        d_w1 = (d_pre[:, :, None] * x[:, None, :]).reshape(len(x), -1)   # row-major as W1
+        return torch.cat([d_w1, d_pre, h, torch.ones(len(x), 1, dtype=flat.dtype)], 1)
+    return jac
+
+
 @dataclass
 class Damping:
     """The LM damping of one network, carried from step to step."""
@@ -47,15 +72,18 @@ class Damping:
 
 
 def lm_step(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
-            damping: Damping, max_tries: int = 8) -> tuple[torch.Tensor, bool]:
+            damping: Damping, max_tries: int = 8, jac_fn: Callable | None = None
+            ) -> tuple[torch.Tensor, bool]:
     """One Levenberg-Marquardt step on sum (f(theta, x) - y)^2.
 
-    Returns (new theta, accepted). On rejection mu grows x10 and the step is retried up to
-    ``max_tries`` times; on acceptance mu shrinks /10 (not below the floor).
+    ``jac_fn(theta, x)`` gives df/dtheta (default ``jacrev(f)``; :func:`jacobian` has the
+    closed form for the Q networks). Returns (new theta, accepted). On rejection mu grows
+    x10 and the step is retried up to ``max_tries`` times; on acceptance mu shrinks /10
+    (not below the floor).
     """
     r = f(theta, x) - y
     loss = float(r @ r)
-    jac = jacrev(f)(theta, x)
+    jac = (jac_fn or jacrev(f))(theta, x)
     a = jac.T @ jac
     g = jac.T @ r
     eye = torch.eye(len(theta), dtype=theta.dtype)
@@ -71,8 +99,8 @@ def lm_step(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
 
 
 def lm_fit(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
-           damping: Damping, iterations: int) -> torch.Tensor:
+           damping: Damping, iterations: int, jac_fn: Callable | None = None) -> torch.Tensor:
     """``iterations`` LM steps (the batch fit at the end of an evaluation period)."""
     for _ in range(iterations):
-        theta, _ = lm_step(f, theta, x, y, damping)
+        theta, _ = lm_step(f, theta, x, y, damping, jac_fn=jac_fn)
     return theta

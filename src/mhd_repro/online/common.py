@@ -20,9 +20,9 @@ from ..closed_loop import Rollout, rollout
 from ..closed_loop import exit_mach as rollout_exit_mach
 from ..config import Config
 from ..flight import exploration_offset, flight, report_index, verification_points
-from ..levenberg_marquardt import (Damping, flat_parameters, functional, lm_fit, lm_step,
-                                   set_flat_parameters)
-from ..networks import Controller, QNetwork, state_features, tensor as t
+from ..levenberg_marquardt import (Damping, flat_parameters, functional, jacobian, lm_fit,
+                                   lm_step, set_flat_parameters)
+from ..networks import Controller, QNetwork, tensor as t
 from ..offline import load_design
 from ..plant import Plant
 from ..progress import Progress
@@ -109,20 +109,21 @@ class Learner:
         q = self.q_networks[sensor]
         w = t(np.stack([s.state for s in samples]))
         z = t(np.stack([s.log_alpha for s in samples]))
-        x = torch.cat([q.features(state_features(w)), q.controls(z)], 1).detach()
+        x = q.inputs(w, z).detach()
         y = q.target(t([[s.target] for s in samples]))[:, 0].detach()
-        return functional(q.net), flat_parameters(q.net), x, y
+        return functional(q.net), jacobian(q.net), flat_parameters(q.net), x, y
 
     def evaluate(self, sensor: int, samples: list[Sample]) -> None:
         """One LM step on the composite error of ``samples`` (the semi-batch window)."""
-        f, theta, x, y = self._lm_problem(sensor, samples)
-        theta, _ = lm_step(f, theta, x, y, self.damping[sensor])
+        f, jac, theta, x, y = self._lm_problem(sensor, samples)
+        theta, _ = lm_step(f, theta, x, y, self.damping[sensor], jac_fn=jac)
         set_flat_parameters(self.q_networks[sensor].net, theta)
 
     def batch_fit(self, sensor: int, samples: list[Sample]) -> None:
         """The short batch LM fit at the end of an evaluation period."""
-        f, theta, x, y = self._lm_problem(sensor, samples)
-        theta = lm_fit(f, theta, x, y, self.damping[sensor], self.settings["batch_iterations"])
+        f, jac, theta, x, y = self._lm_problem(sensor, samples)
+        theta = lm_fit(f, theta, x, y, self.damping[sensor], self.settings["batch_iterations"],
+                       jac_fn=jac)
         set_flat_parameters(self.q_networks[sensor].net, theta)
 
     # -- policy improvement: steepest descent on Q (Eqs. 11-12) -----------------------
@@ -132,7 +133,7 @@ class Learner:
         imp = self.settings["improvement"]
         controller, q = self.controllers[sensor], self.q_networks[sensor]
         w = t(states)
-        x = controller.features(state_features(w)).detach()
+        x = controller.inputs(w).detach()
         f = functional(controller.net)
         theta = flat_parameters(controller.net)
         n = controller.basis.shape[1]
