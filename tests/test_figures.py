@@ -44,7 +44,11 @@ def test_q_figure_draws_actual_solid_network_dashed_and_the_improvements(case):
     panels = [ax for ax in fig.axes if ax.get_title(loc="left").startswith("(")]
     assert len(panels) == 4
     improvement_steps = [imp["step"] for imp in metrics["improvements"]]
-    for sensor, ax in enumerate(panels, start=1):
+    # the paper's panel order: Fig. 4 (a) sensor 1 ... (d) sensor 4; Figs. 6, 8 reversed
+    order = [1, 2, 3, 4] if case == "simultaneous" else [4, 3, 2, 1]
+    assert [ax.get_title(loc="left") for ax in panels] == \
+        [f"({letter}) sensor {sensor}" for letter, sensor in zip("abcd", order)]
+    for sensor, ax in zip(order, panels):
         rows = table[table.sensor == sensor]
         solid, dashed = _lines(ax, "-"), _lines(ax, "--")
         assert len(solid) == 1 and len(dashed) == 1

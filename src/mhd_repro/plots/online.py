@@ -24,6 +24,7 @@ from ..config import load_config
 from .channel import profile_panels
 from .style import (
     LABELS,
+    Q_PANEL_SENSORS,
     SENSOR_COLOURS,
     SENSORS,
     STAGE_STYLES,
@@ -115,7 +116,7 @@ def q_figure(metrics: dict, verification: pd.DataFrame) -> Figure:
     improvements = metrics["improvements"]
     with figure_style():
         fig, axes = plt.subplots(2, 2, figsize=(10, 6.6), sharex=True)
-        for ax, sensor in zip(axes.flat, SENSORS):
+        for ax, letter, sensor in zip(axes.flat, "abcd", Q_PANEL_SENSORS[metrics["case"]]):
             rows = verification[verification["sensor"] == sensor].sort_values("step")
             if rows.empty:
                 raise ValueError(f"verification table has no rows for sensor {sensor}")
@@ -126,7 +127,7 @@ def q_figure(metrics: dict, verification: pd.DataFrame) -> Figure:
             ax.plot(rows["step"], rows["actual_q"], "o", ms=2.5, color="k")
             ax.plot(rows["step"], rows["network_q"], "--s", ms=2.5, color="tab:purple",
                     label="network average Q")
-            ax.set_title(f"({'abcd'[sensor - 1]}) sensor {sensor}", loc="left", pad=12)
+            ax.set_title(f"({letter}) sensor {sensor}", loc="left", pad=12)
             ax.set_ylabel(LABELS["q"])
             ax.set_xlim(0, metrics["steps"])
         for ax in axes[1]:

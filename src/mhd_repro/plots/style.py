@@ -30,6 +30,12 @@ SENSORS = (1, 2, 3, 4)
 """Sensors i whose controller and Q network learn; each starts section i (sensor 5 only
 reads the exit). The channel's x splits into len(SENSORS) equal sections."""
 
+Q_PANEL_SENSORS = {"simultaneous": (1, 2, 3, 4), "sequential": (4, 3, 2, 1),
+                   "bootstrapped": (4, 3, 2, 1)}
+"""The sensor in panels (a)-(d) of Figs. 4, 6, 8, as the paper orders them: Fig. 4 from
+sensor 1; Figs. 6 and 8 from sensor 4, the order in which Cases 2 and 3 learn ("Fig. 6a
+illustrates the policy evaluation and improvement for sensor-4 location")."""
+
 SENSOR_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
 """Colour of sensor i = 1..4 (improvement markers of Cases 2 and 3 use them too)."""
 

@@ -30,7 +30,8 @@ import pandas as pd  # noqa: E402
 
 from .. import sweeps  # noqa: E402
 from ..tables import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
-from .style import LABELS, SENSOR_COLOURS, STAGE_STYLES, case_title, figure_style, save  # noqa: E402
+from .style import (LABELS, Q_PANEL_SENSORS, SENSOR_COLOURS, STAGE_STYLES,  # noqa: E402
+                    case_title, figure_style, save)
 
 CASE_COLOURS = {"simultaneous": "tab:blue", "sequential": "tab:green",
                 "bootstrapped": "tab:purple"}
@@ -183,7 +184,7 @@ def q_band_figure(case: str, verification: dict[int, pd.DataFrame], improvements
     seeds = sorted(verification)
     with figure_style():
         fig, axes = plt.subplots(1, 4, figsize=(13, 3.4))
-        for sensor, ax in enumerate(axes, start=1):
+        for ax, letter, sensor in zip(axes, "abcd", Q_PANEL_SENSORS[case]):
             for column, ls, label in (("actual_q", "-", "actual"), ("network_q", "--", "network")):
                 wide = pd.concat({s: verification[s][verification[s]["sensor"] == sensor]
                                   .set_index("step")[column] for s in seeds}, axis=1).dropna()
@@ -202,7 +203,7 @@ def q_band_figure(case: str, verification: dict[int, pd.DataFrame], improvements
                         label=f"{label} (mean of {len(seeds)} seeds)")
             for step in sorted(set(improvements)):
                 ax.axvline(step, color="0.8", lw=0.6, zorder=0)
-            ax.set_title(f"({'abcd'[sensor - 1]}) sensor {sensor}")
+            ax.set_title(f"({letter}) sensor {sensor}")
             ax.set_xlabel(LABELS["step"])
         axes[0].set_ylabel(LABELS["q"])
         axes[0].legend(fontsize=7)
