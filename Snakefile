@@ -17,6 +17,7 @@ include: "workflow/rules/plant.smk"
 include: "workflow/rules/offline.smk"
 include: "workflow/rules/online.smk"
 include: "workflow/rules/figures.smk"
+include: "workflow/rules/seeds.smk"
 include: "workflow/rules/sweeps.smk"
 
 
@@ -34,3 +35,5 @@ rule all:
         expand(rules.online.output.metrics, case=CASES),
         FIGURES,
         TABLES,
+        rules.seed_statistics.output,
+        rules.figure_learning_curves.output,

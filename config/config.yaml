@@ -1,6 +1,7 @@
 # The experiment. Values follow ../shared/spec/plant.md (names in comments); SI units
 # unless a key says otherwise (altitudes in km, speeds as Mach numbers at the edges).
-seed: 0
+seed: 0                        # the run Figs. 4-9 draw (the paper's single run)
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # each runs the whole chain in `all`; the statistics table is over these
 
 channel:                       # spec section 1
   length: 3.0                  # L, m
@@ -105,5 +106,5 @@ online:                        # spec section 6
       step_limit: 0.35
 
 sweep:                         # `snakemake sweep`: the three cases per seed x model error
-  seeds: [0, 1, 2]             # each its own off-line design, Q init and on-line runs
+  seeds: [0, 1, 2]             # each its own off-line design, Q init and on-line runs (at the experiment's factor: those of `all`)
   recombination_factors: [1.0, 1.6, 2.0, 2.5]   # actual_plant.recombination_factor; the experiment's own is always added

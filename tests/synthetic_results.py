@@ -69,6 +69,10 @@ def online_metrics(case: str) -> dict:
             "optimum": profile(OPTIMUM_EXIT_MACH, 17.0, 3)}},
         "optimum": {"mean_cost": OPTIMUM_COST, "report_exit_mach": OPTIMUM_EXIT_MACH},
         "gap_closed": (BEFORE_COST - AFTER_COST[case]) / (BEFORE_COST - OPTIMUM_COST),
+        "curve": [{"step": step, "mean_cost": BEFORE_COST + (AFTER_COST[case] - BEFORE_COST)
+                   * step / steps, "report_exit_mach": BEFORE_EXIT_MACH
+                   + (AFTER_EXIT_MACH[case] - BEFORE_EXIT_MACH) * step / steps}
+                  for step in sorted(set(range(0, steps + 1, 30)) | {steps})],
         "seconds": 1.0,
     }
 
@@ -112,15 +116,19 @@ def optimum_metrics() -> dict:
                 "nominal_on_actual": profile(1.805, 11.5, 5)}}}
 
 
-def write_results(root: Path) -> None:
-    """Write every file the figure and table rules read, under ``root/results``."""
-    online = root / "results" / "online"
-    for case in CASES:
-        out = online / case
-        out.mkdir(parents=True, exist_ok=True)
-        metrics = online_metrics(case)
-        (out / "metrics.json").write_text(json.dumps(metrics))
-        verification_table(metrics).to_csv(out / "verification.csv", index=False)
+def write_results(root: Path, seeds=(0,)) -> None:
+    """Write every file the figure and table rules read, under ``root/results``: the main
+    run (seed 0) and the on-line metrics of the other ``seeds``."""
+    for seed in seeds:
+        online = root / "results" / ("online" if seed == 0 else f"seeds/seed{seed}/online")
+        for case in CASES:
+            out = online / case
+            out.mkdir(parents=True, exist_ok=True)
+            metrics = online_metrics(case)
+            metrics["seed"] = seed
+            metrics["after"]["report_exit_mach"] += 0.002 * seed
+            (out / "metrics.json").write_text(json.dumps(metrics))
+            verification_table(metrics).to_csv(out / "verification.csv", index=False)
     offline = root / "results" / "offline"
     offline.mkdir(parents=True, exist_ok=True)
     (offline / "design_metrics.json").write_text(json.dumps(design_metrics()))

@@ -22,10 +22,10 @@ import pytest
 
 from test_sweeps import planned, snakemake, tiny_config, workflow_copy, write_config
 
-SEEDS, FACTORS = [0, 1], [1.6]
-"""The small sweep: two seeds at the experiment's model error (2 designs, 1 optimum,
-6 on-line runs, the plant validation: 11 SLURM jobs; ~90 s on 2 CPUs)."""
-LOCAL_RULES = {"sweep", "sweep_config", "sweep_tables", "sweep_figures"}
+SEEDS, FACTORS = [0, 1], [1.6, 2.0]
+"""The small sweep: two seeds at the experiment's model error and at one other (the
+plant validation, 2 optima, 2 designs and Q inits, 12 on-line runs: 19 SLURM jobs)."""
+LOCAL_RULES = {"sweep", "sweep_config", "seed_config", "sweep_tables", "sweep_figures"}
 SETUP_HINT = "run .ci/slurm-setup as root to start a single-node SLURM on this host"
 
 
@@ -61,7 +61,8 @@ def test_a_small_sweep_runs_to_completion_through_the_slurm_profile(tmp_path):
     profile = ["--workflow-profile", "profiles/slurm", "--configfile", config]
     expected = planned(root, "sweep", *profile)
     compute = {rule: n for rule, n in expected.items() if rule not in LOCAL_RULES}
-    assert compute["sweep_online"] == 3 * len(SEEDS) * len(FACTORS)
+    assert compute["online"] + compute["seed_online"] + compute["sweep_online"] \
+        == 3 * len(SEEDS) * len(FACTORS)
 
     done = snakemake(root, "sweep", *profile, *flags, "--slurm-keep-successful-logs",
                      "--slurm-init-seconds-before-status-checks", "1",
@@ -85,7 +86,7 @@ def test_a_small_sweep_runs_to_completion_through_the_slurm_profile(tmp_path):
     assert sorted(set(runs["seed"])) == SEEDS
     assert runs["after_exit_mach"].between(1.05, 8.8).all()
     summary = (root / "results" / "sweeps" / "summary.md").read_text()
-    assert summary.count("| Case") == 3
+    assert summary.count("| Case") == 3 * len(FACTORS)
     figures = root / "figures" / "sweeps"
     assert len(list(figures.glob("*.png"))) == 5
     assert planned(root, "sweep", *profile) == {}        # complete: nothing left to do

@@ -189,8 +189,13 @@ def test_q_band_spans_the_seeds(synthetic_sweep):
                     if f == 1.6 and c == "simultaneous"}
     fig = sweep_plots.q_band_figure("simultaneous", verification, [150, 300])
     ax = fig.axes[0]                                           # sensor 1
-    actual = ax.collections[0].get_paths()[0].vertices[:, 1]   # the actual-Q band
-    assert actual.max() - actual.min() >= 0.2 - 1e-9           # seeds 0..2 shift by 0.1 each
+    band = ax.collections[0].get_paths()[0].vertices           # the actual-Q band
+    steps = verification[0].query("sensor == 1")["step"].to_numpy()
+    # at every step (but where the policy, drawn as steps, jumps) the band spans the
+    # seeds 0..2, whose actual Q lie 0.1 apart
+    for step in [s for s in steps[1:-1] if s % 150]:
+        at = band[np.isclose(band[:, 0], step), 1]
+        assert at.max() - at.min() == pytest.approx(0.2, abs=1e-9), step
     mean = ax.lines[0].get_ydata()
     base = verification[0].query("sensor == 1")["actual_q"].to_numpy()
     assert np.allclose(mean, base + 0.1)                       # mean of +0, +0.1, +0.2
@@ -273,12 +278,14 @@ def test_sweep_shares_the_design_per_seed_and_the_optimum_per_factor(dag_copy):
     data["sweep"] = {"seeds": [0, 4, 7], "recombination_factors": [1.0, 2.5]}
     config = write_config(dag_copy, data, "sweep3x3.yaml")
     jobs = planned(dag_copy, "sweep", "--forceall", "--configfile", config)
-    factors = 3                                  # 1.0, 2.5 and the experiment's own 1.6
-    assert jobs["sweep_offline_design"] == 3 and jobs["sweep_q_init"] == 3
-    assert jobs["sweep_optimum"] == factors
-    assert jobs["sweep_online"] == 3 * factors * 3
+    # One design per seed, the seeds' of `all`: the main rules' for the config's seed 0.
+    assert (jobs["offline_design"], jobs["q_init"]) == (1, 1)
+    assert (jobs["seed_offline_design"], jobs["seed_q_init"]) == (2, 2)
+    # One optimum per factor: the main one at the experiment's own 1.6.
+    assert (jobs["optimum"], jobs["sweep_optimum"]) == (1, 2)
+    # At 1.6 the on-line runs are those of `all`; the sweep runs only 1.0 and 2.5.
+    assert (jobs["online"], jobs["seed_online"], jobs["sweep_online"]) == (3, 2 * 3, 3 * 2 * 3)
     assert jobs["plant_validation"] == 1         # the gate before any design, as in `all`
-    assert {"offline_design", "q_init", "optimum", "online"}.isdisjoint(jobs)
 
 
 def test_the_sweep_leaves_all_alone(tmp_path):
@@ -294,6 +301,7 @@ def test_an_instance_config_changes_only_the_seed_and_the_model_error(dag_copy):
     instance = yaml.safe_load((dag_copy / target).read_text())
     expected = copy.deepcopy(shipped_config())
     expected.pop("sweep", None)
+    expected.pop("seeds", None)
     expected["seed"] = 5
     expected["actual_plant"]["recombination_factor"] = 2.2
     assert instance == expected
@@ -323,13 +331,14 @@ def test_what_reruns_a_finished_sweep(tmp_path):
     write_config(root, data, "config.yaml")
     assert planned(root, *online) == {}                 # the existing runs stay done
     added = planned(root, "sweep")
-    assert (added["sweep_offline_design"], added["sweep_q_init"], added["sweep_online"]) \
+    assert (added["seed_offline_design"], added["seed_q_init"], added["seed_online"]) \
         == (1, 1, 3)
-    assert "sweep_optimum" not in added and "plant_validation" not in added
+    assert not {"sweep_optimum", "optimum", "plant_validation", "offline_design"} & set(added)
 
-    for module, expected in (("online/common.py", {"sweep_online": 6}),
-                             ("offline.py", {"sweep_offline_design": 2, "sweep_q_init": 2,
-                                             "sweep_online": 6})):
+    for module, expected in (("online/common.py", {"online": 3, "seed_online": 3}),
+                             ("offline.py", {"offline_design": 1, "seed_offline_design": 1,
+                                             "q_init": 1, "seed_q_init": 1, "online": 3,
+                                             "seed_online": 3})):
         path = root / "src" / "mhd_repro" / module
         original = path.read_text()
         path.write_text(original + "\n# an edit\n")
@@ -338,7 +347,7 @@ def test_what_reruns_a_finished_sweep(tmp_path):
         finally:
             path.write_text(original)
         assert {rule: jobs.get(rule) for rule in expected} == expected, jobs
-        assert "sweep_optimum" not in jobs
+        assert "sweep_optimum" not in jobs and "optimum" not in jobs
 
 
 def tiny_config(seeds: list[int], factors: list[float]) -> dict:
@@ -352,23 +361,16 @@ def tiny_config(seeds: list[int], factors: list[float]) -> dict:
     return data
 
 
-def test_a_sweep_instance_is_the_main_run(tmp_path):
-    """At the experiment's own seed and model error a sweep job runs the main job's
-    command on an equal config: the same design and learning, to the last bit.
-
-    The optimum is compared to 1e-12 only: its two-thread L-BFGS-B was seen to differ
-    from run to run by ~1e-15 relative (the order of a parallel sum), which reaches
-    the gap closed through the optimum's cost.
-    """
+def test_a_seed_instance_is_the_main_run(tmp_path):
+    """The other seeds run the main rules' commands on a derived config file
+    (results/seeds/configs): at the config's own seed that path gives the main run to
+    the last bit, wall times aside."""
     root = workflow_copy(tmp_path / "repo")
     data = tiny_config([0], [1.6])
     config = write_config(root, data, "tiny.yaml")
     main = "results/online/sequential/metrics.json"
-    sweep = "results/sweeps/seed0_beta1.6/online/sequential/metrics.json"
-    snakemake(root, main, sweep, "-c2", "--configfile", config)
-    a, b = (json.loads((root / p).read_text()) for p in (main, sweep))
-    for key in ("before", "after", "steps", "improvements"):
-        assert a[key] == b[key], key
-    for key in ("mean_cost", "report_exit_mach"):
-        assert a["optimum"][key] == pytest.approx(b["optimum"][key], rel=1e-12, abs=0)
-    assert a["gap_closed"] == pytest.approx(b["gap_closed"], rel=1e-9)
+    instance = "results/seeds/seed0/online/sequential/metrics.json"
+    snakemake(root, main, instance, "-c2", "--configfile", config)
+    a, b = (json.loads((root / p).read_text()) for p in (main, instance))
+    a.pop("seconds"), b.pop("seconds")
+    assert a == b

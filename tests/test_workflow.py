@@ -13,10 +13,14 @@ from pathlib import Path
 
 import pytest
 import synthetic_results as synth
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-FIGURE_RULES = {"figure_q", "figure_profiles", "figure_offline_design", "tables"}
-ALL_FIGURES = {"figure_q": 3, "figure_profiles": 3, "figure_offline_design": 1}
+FIGURE_RULES = {"figure_q", "figure_profiles", "figure_offline_design", "tables",
+                "seed_statistics", "figure_learning_curves"}
+ALL_FIGURES = {"figure_q": 3, "figure_profiles": 3, "figure_offline_design": 1,
+               "figure_learning_curves": 1}
+SHIPPED_SEEDS = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["seeds"]
 
 pytestmark = pytest.mark.skipif(shutil.which("git") is None or shutil.which("snakemake") is None,
                                 reason="needs git and snakemake")
@@ -70,7 +74,17 @@ def test_offline_figure_needs_no_online_learning(bare_clone):
 def test_all_builds_every_figure_and_table(bare_clone):
     jobs = planned(bare_clone, "all", force=True)
     assert {rule: jobs.get(rule) for rule in ALL_FIGURES} == ALL_FIGURES
-    assert jobs["tables"] == 1 and jobs["online"] == 3
+    assert jobs["tables"] == 1 and jobs["online"] == 3 and jobs["seed_statistics"] == 1
+
+
+def test_all_runs_every_seed_once(bare_clone):
+    """The config's seed is the main rules' run; every other seed its own whole chain."""
+    jobs = planned(bare_clone, "all", force=True)
+    others = len(set(SHIPPED_SEEDS) - {0})
+    assert (jobs["offline_design"], jobs["q_init"], jobs["online"]) == (1, 1, 3)
+    assert (jobs["seed_offline_design"], jobs["seed_q_init"], jobs["seed_online"]) == \
+        (others, others, 3 * others)
+    assert jobs["optimum"] == 1 and jobs["plant_validation"] == 1
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +103,7 @@ def built_clone(tmp_path_factory):
     for path in compute:
         (root / path).parent.mkdir(parents=True, exist_ok=True)
         (root / path).touch()
-    synth.write_results(root)
+    synth.write_results(root, SHIPPED_SEEDS)
     snakemake(root, *compute, "--touch", "--forceall", "-c1")
     snakemake(root, "all", "-c2")
     assert planned(root, "all") == {}
@@ -105,9 +119,12 @@ def edit(path: Path) -> str:
 @pytest.mark.parametrize("module, expected", [
     ("plots/online.py", {"figure_q": 3, "figure_profiles": 3}),
     ("plots/offline.py", {"figure_offline_design": 1}),
-    ("plots/channel.py", ALL_FIGURES),     # plots/online.py imports it
+    ("plots/channel.py", {"figure_q": 3, "figure_profiles": 3,      # plots/online.py and
+                          "figure_offline_design": 1}),           # plots/offline.py import it
     ("plots/style.py", ALL_FIGURES),
-    ("tables.py", {"tables": 1}),
+    ("plots/learning.py", {"figure_learning_curves": 1}),
+    ("seeds.py", {"seed_statistics": 1}),
+    ("tables.py", {"tables": 1, "seed_statistics": 1, "figure_learning_curves": 1}),
 ])
 def test_editing_a_plotting_module_reruns_only_its_figures(built_clone, module, expected):
     path = built_clone / "src" / "mhd_repro" / module

@@ -6,20 +6,18 @@
 # derived config file: the experiment's config with `seed` and
 # `actual_plant.recombination_factor` replaced. The sweep rules are the main rules
 # (`use rule ... with:`), so they run the very commands of `all`, only with that file and
-# under results/sweeps/. What each stage depends on decides what is shared:
-#   off-line design, Q init: nominal model only -> one per seed, shared by every factor;
-#   true optimum:            the plant, not the learning -> one per factor (main seed);
-#   on-line learning:        one per (seed, factor, case).
+# under results/sweeps/. What each stage depends on decides what is shared, and nothing
+# is computed twice:
+#   off-line design, Q init: nominal model only -> one per seed, the seed's of `all`
+#                            (seeds.smk; the main rules' for the config's seed);
+#   true optimum:            the plant, not the learning -> one per factor (main seed),
+#                            the main one at the experiment's factor;
+#   on-line learning:        one per (seed, factor, case); at the experiment's factor
+#                            the seed's runs of `all`.
 # Nothing here writes where `all` writes, and no main rule's inputs or params change, so
-# the default results are untouched. The sweep reuses the main plant validation as the
-# gate before any design, as offline_design does.
+# the default results are untouched.
 
 include: "sweep_common.smk"
-
-
-wildcard_constraints:
-    seed=r"\d+",
-    factor=r"\d+(\.\d+)?",
 
 
 rule sweep_config:
@@ -38,43 +36,6 @@ rule sweep_config:
 
 # The rules below track the config by params, as the main rules do: the instance file is
 # ancient(), so rewriting it (e.g. after editing the sweep lists) reruns nothing.
-use rule offline_design as sweep_offline_design with:
-    message:
-        "Sweep: off-line design on the nominal model, seed {wildcards.seed} "
-        "(shared by every model error)"
-    input:
-        **inherited_input("offline_design", config=ancient(instance_file("{seed}", MAIN_FACTOR))),
-    output:
-        design=f"{SWEEP_DIR}/seed{{seed}}/offline/design.pt",
-        metrics=f"{SWEEP_DIR}/seed{{seed}}/offline/design_metrics.json",
-    params:
-        config_file=lambda wildcards, input: input.config,
-        values=lambda wildcards: instance_sections("offline_design", wildcards.seed,
-                                                   MAIN_FACTOR),
-    log:
-        "logs/sweeps/seed{seed}/offline_design.log",
-    benchmark:
-        "benchmarks/sweeps/seed{seed}/offline_design.tsv"
-
-
-use rule q_init as sweep_q_init with:
-    message:
-        "Sweep: Q-network initialisation (Eq. 7), seed {wildcards.seed}"
-    input:
-        **inherited_input("q_init", design=rules.sweep_offline_design.output.design,
-                          config=ancient(instance_file("{seed}", MAIN_FACTOR))),
-    output:
-        q_networks=f"{SWEEP_DIR}/seed{{seed}}/offline/q_networks.pt",
-        metrics=f"{SWEEP_DIR}/seed{{seed}}/offline/qinit_metrics.json",
-    params:
-        config_file=lambda wildcards, input: input.config,
-        values=lambda wildcards: instance_sections("q_init", wildcards.seed, MAIN_FACTOR),
-    log:
-        "logs/sweeps/seed{seed}/q_init.log",
-    benchmark:
-        "benchmarks/sweeps/seed{seed}/q_init.tsv"
-
-
 use rule optimum as sweep_optimum with:
     message:
         "Sweep: true optimum of the 100 currents, recombination factor {wildcards.factor}"
@@ -98,9 +59,9 @@ use rule online as sweep_online with:
         "Sweep: on-line Q-learning, {wildcards.case} case, seed {wildcards.seed}, "
         "recombination factor {wildcards.factor}"
     input:
-        **inherited_input("online", design=rules.sweep_offline_design.output.design,
-                          q_networks=rules.sweep_q_init.output.q_networks,
-                          optimum=rules.sweep_optimum.output.metrics,
+        **inherited_input("online", design=lambda w: seed_design(w.seed),
+                          q_networks=lambda w: seed_q_networks(w.seed),
+                          optimum=lambda w: sweep_optimum(w.factor),
                           config=ancient(instance_file("{seed}", "{factor}"))),
     output:
         metrics=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/metrics.json",
@@ -127,7 +88,7 @@ rule sweep_tables:
         summary=f"{SWEEP_DIR}/summary.csv",
         markdown=f"{SWEEP_DIR}/summary.md",
     params:
-        runs=run_arguments,
+        runs=lambda wildcards: run_arguments(SWEEP_RUNS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
         main_factor=MAIN_FACTOR,
     localrule: True
@@ -152,7 +113,7 @@ rule sweep_figures:
         model_error="figures/sweeps/exit_mach_model_error.png",
         bands=expand("figures/sweeps/q_band_{case}.png", case=CASES),
     params:
-        runs=run_arguments,
+        runs=lambda wildcards: run_arguments(SWEEP_RUNS),
         main_factor=MAIN_FACTOR,
         target=lookup(dpath="cost/exit_mach_target", within=config),
     localrule: True

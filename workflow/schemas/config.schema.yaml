@@ -8,6 +8,7 @@ definitions:
 required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, verification, integrator, validation, offline, exploration, online]
 properties:
   seed: {type: integer, minimum: 0}
+  seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
   channel:
     type: object
     required: [length, groups, sensors, area, beam_path, magnetic_field, load_factor, group_beam_area]

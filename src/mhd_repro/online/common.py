@@ -69,6 +69,8 @@ class Learner:
     flight_log: list[dict] = field(default_factory=list)
     verification: list[dict] = field(default_factory=list)
     improvements: list[dict] = field(default_factory=list)
+    curve: list[dict] = field(default_factory=list)
+    """At each verification: step, 9-point mean cost, exit Mach at the report point."""
     started: float = field(default_factory=time.time)
 
     def __post_init__(self):
@@ -181,8 +183,12 @@ class Learner:
                 "mean_cost": float(np.mean(r.cost))}
 
     def verify(self) -> None:
-        """Actual average cost-to-go per sensor and the Q networks' average (Eq. 19)."""
-        r = self.check_points()["rollout"]
+        """Actual average cost-to-go per sensor and the Q networks' average (Eq. 19), and
+        the learning curve: 9-point mean cost and exit Mach at the report point."""
+        check = self.check_points()
+        self.curve.append({"step": self.step, "mean_cost": check["mean_cost"],
+                           "report_exit_mach": check["report_exit_mach"]})
+        r = check["rollout"]
         ctg = r.cost_to_go
         for i, q in enumerate(self.q_networks):
             reached = np.isfinite(ctg[:, i])
@@ -239,6 +245,7 @@ def finish(learner: Learner) -> dict:
         "report_point": {"altitude_km": float(alt[k]), "mach": float(mach[k]),
                          "profiles": profiles},
         "improvements": learner.improvements,
+        "curve": learner.curve,
         "seconds": round(time.time() - learner.started, 1),
         "choked_episodes": int(sum(r["choked"] for r in learner.flight_log)),
     }
