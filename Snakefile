@@ -37,3 +37,4 @@ rule all:
         TABLES,
         rules.seed_statistics.output,
         rules.figure_learning_curves.output,
+        rules.claims.output,

@@ -13,7 +13,7 @@ from scipy import stats
 
 from mhd_repro import seeds, sweeps
 from mhd_repro.plots import learning
-from mhd_repro.tables import CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from mhd_repro.cases import CASE_KEYS as CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 
 SEEDS = (0, 3, 5, 8)
 TARGET = 1.5
@@ -120,9 +120,10 @@ def test_learning_curves_draw_the_mean_and_range_over_seeds(runs):
     expected = -5.8 - 0.001 * np.asarray(steps) - 0.01 * np.mean(SEEDS)
     np.testing.assert_allclose(mean, expected, rtol=0, atol=1e-12)
     band = cost_axis.collections[0].get_paths()[0].vertices
-    for step in steps[:4]:          # at each step the band spans the seeds' range
+    for step in steps[:4]:    # the band holds the seeds' min and max from each verification
         ys = band[np.isclose(band[:, 0], step), 1]
-        assert ys.max() - ys.min() == pytest.approx(0.01 * (max(SEEDS) - min(SEEDS)))
+        top, bottom = -5.8 - 0.001 * step - 0.01 * min(SEEDS), -5.8 - 0.001 * step - 0.01 * max(SEEDS)
+        assert np.isclose(ys, top).any() and np.isclose(ys, bottom).any(), step
     # the design's level is the mean before over seeds
     before = [l for l in cost_axis.lines if "before" in l.get_label()][0]
     assert before.get_ydata()[0] == pytest.approx(np.mean([-5.8 - 0.01 * s for s in SEEDS]))

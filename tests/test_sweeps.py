@@ -29,7 +29,7 @@ import synthetic_results as synth
 from mhd_repro import cli
 from mhd_repro import sweeps
 from mhd_repro.plots import sweeps as sweep_plots
-from mhd_repro.tables import PAPER_EXIT_MACH_AFTER
+from mhd_repro.cases import PAPER_EXIT_MACH_AFTER
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 1.5

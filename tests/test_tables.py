@@ -9,7 +9,7 @@ import pytest
 import synthetic_results as synth
 from conftest import small_config
 
-from mhd_repro import tables
+from mhd_repro import cases, tables
 from mhd_repro.cli import main
 from mhd_repro.config import load_config
 
@@ -20,10 +20,15 @@ def _metrics():
 
 def test_paper_values_are_those_of_the_paper():
     # Table I and Sec. VI of the paper (../shared/paper/README.md, "Reported results").
-    assert tables.PAPER_TABLE_I == {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
-    assert tables.PAPER_EXIT_MACH_BEFORE == 1.81
-    assert tables.PAPER_EXIT_MACH_AFTER == {"simultaneous": 1.47, "sequential": 1.44,
-                                            "bootstrapped": 1.51}
+    assert cases.PAPER_TABLE_I == {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
+    assert cases.PAPER_EXIT_MACH_BEFORE == 1.81
+    assert cases.PAPER_EXIT_MACH_AFTER == {"simultaneous": 1.47, "sequential": 1.44,
+                                           "bootstrapped": 1.51}
+    # Figs. 4-9 and their panel order (Sec. VI)
+    assert [(c.number, c.q_figure, c.profile_figure, c.panel_sensors[0])
+            for c in cases.CASES.values()] == [(1, 4, 5, 1), (2, 6, 7, 4), (3, 8, 9, 4)]
+    with pytest.raises(ValueError, match="unknown case 'parallel'"):
+        cases.case("parallel")
 
 
 def test_table_i_reads_the_weights_from_the_config():

@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "online": ("mhd_repro.online.stage", "on-line Q-learning on the actual plant (Cases 1-3)"),
     "sweep-tables": ("mhd_repro.sweeps", "tables of a seed x model-error sweep"),
     "seed-statistics": ("mhd_repro.seeds", "the results table over the config's seeds"),
+    "claims": ("mhd_repro.claims", "the paper's qualitative claims (Sec. VI), measured over seeds"),
     "plot-learning": ("mhd_repro.plots.learning",
                       "learning curves of the three cases over the config's seeds"),
     "plot-sweeps": ("mhd_repro.plots.sweeps", "figures of a seed x model-error sweep"),

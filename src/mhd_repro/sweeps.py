@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .tables import (CASE_NAMES, CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE,
-                     to_markdown)
+from .cases import CASE_KEYS as CASES
+from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from .tables import CASE_NAMES, to_markdown
 
 METRICS = {
     "before_exit_mach": "exit Mach at the report point, off-line design on the actual plant",

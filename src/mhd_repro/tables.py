@@ -2,8 +2,7 @@
 
 Both are written as CSV (for machines: ``results/tables/*.csv``) and as Markdown (for the
 README: ``results/tables/*.md``). Every number comes from the config or from the on-line
-stage's ``metrics.json``; only the paper's own values are constants here, because they
-are what the reproduction is compared with, not results of it.
+stage's ``metrics.json``; the paper's own values come from :mod:`mhd_repro.cases`.
 """
 
 from __future__ import annotations
@@ -14,21 +13,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from .cases import CASE_KEYS as CASES
+from .cases import CASES as CASE_INFO
+from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE, PAPER_TABLE_I
 from .config import Config, load_config
 
-# The paper's Table I: the weights of the cost, Eq. 3.
-PAPER_TABLE_I = {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
-"""Cost weights as printed in the paper's Table I."""
-
-# The paper's Sec. VI: exit Mach at (30 km, M 8.0).
-PAPER_EXIT_MACH_BEFORE = 1.81
-"""Off-line controller on the actual plant (Sec. VI)."""
-PAPER_EXIT_MACH_AFTER = {"simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
-"""After Case 1 (750 steps), Case 2 (1200 steps), Case 3 (775 steps) (Sec. VI)."""
-
-CASES = ("simultaneous", "sequential", "bootstrapped")
-CASE_NAMES = {"simultaneous": "Case 1, simultaneous", "sequential": "Case 2, sequential",
-              "bootstrapped": "Case 3, bootstrapped"}
+CASE_NAMES = {key: case.label for key, case in CASE_INFO.items()}
+"""Row names of the tables (``Case 1, simultaneous``)."""
 
 WEIGHT_MEANING = {
     "p1": "exit-Mach error (M(x_f) - M_e)^2",

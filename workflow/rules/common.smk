@@ -4,6 +4,7 @@ from pathlib import Path
 import yaml
 
 try:
+    from mhd_repro.cases import CASES as CASE_INFO
     from mhd_repro.config import from_mapping
 except ImportError as err:
     raise ImportError(f"{err}: install the package first, pip install -e .") from None

@@ -3,15 +3,13 @@
 # inputs only the plotting modules it runs: editing plots/online.py reruns Figs. 4-9,
 # plots/offline.py the off-line figure, tables.py the tables.
 
-# The paper's figure numbers per case (Sec. VI): Q figure, profile figure.
-Q_FIGURES = {"simultaneous": "fig4_case1", "sequential": "fig6_case2",
-             "bootstrapped": "fig8_case3"}
-PROFILE_FIGURES = {"simultaneous": "fig5_case1", "sequential": "fig7_case2",
-                   "bootstrapped": "fig9_case3"}
+# The paper's figure numbers per case (Sec. VI, src/mhd_repro/cases.py).
+Q_FIGURES = {key: case.q_figure_file for key, case in CASE_INFO.items()}
+PROFILE_FIGURES = {key: case.profile_figure_file for key, case in CASE_INFO.items()}
 CASE_OF_FIGURE = {name: case for figures in (Q_FIGURES, PROFILE_FIGURES)
                   for case, name in figures.items()}
 
-PLOT_CODE = code("plots.style", "plots.__init__", "config")
+PLOT_CODE = code("plots.style", "plots.__init__", "config", "cases")
 
 FIGURES = (
     [f"figures/{name}_q.png" for name in Q_FIGURES.values()]
@@ -101,7 +99,7 @@ rule tables:
     message:
         "Tables: Table I (cost weights) and the results table, CSV and Markdown"
     input:
-        code=code("tables", "config"),
+        code=code("tables", "cases", "config"),
         simultaneous=expand(rules.online.output.metrics, case="simultaneous"),
         sequential=expand(rules.online.output.metrics, case="sequential"),
         bootstrapped=expand(rules.online.output.metrics, case="bootstrapped"),

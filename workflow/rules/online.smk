@@ -2,7 +2,7 @@
 # update algorithm (Sec. V): simultaneous (Case 1), sequential (Case 2), bootstrapped
 # (Case 3). The three run in parallel under -c2.
 
-CASES = ["simultaneous", "sequential", "bootstrapped"]
+CASES = list(CASE_INFO)      # src/mhd_repro/cases.py
 
 
 wildcard_constraints:
@@ -13,7 +13,7 @@ rule online:
     message:
         "On-line Q-learning, {wildcards.case} case, on the actual plant over the flight"
     input:
-        code=code("online.stage", "online.common", "online.{case}", "closed_loop", "flight",
+        code=code("online.stage", "online.common", "cases", "online.{case}", "closed_loop", "flight",
                   "levenberg_marquardt", "networks", "plant", "config"),
         design=rules.offline_design.output.design,
         q_networks=rules.q_init.output.q_networks,

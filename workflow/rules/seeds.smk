@@ -93,7 +93,7 @@ rule seed_statistics:
         "Seed statistics: the results table over {params.seeds} seeds, with the 95% "
         "prediction interval of one run against the paper's values"
     input:
-        code=code("seeds", "sweeps", "tables"),
+        code=code("seeds", "sweeps", "tables", "cases"),
         metrics=[f"{seed_run_dir(s, c)}/metrics.json" for s, _, c in SEED_RUNS],
     output:
         runs=f"{SEEDS_DIR}/runs.csv",
@@ -133,3 +133,28 @@ rule figure_learning_curves:
     shell:
         "python -m mhd_repro plot-learning {params.runs} --exit-mach-target {params.target} "
         "--out {output} > {log} 2>&1"
+
+
+rule claims:
+    message:
+        "Claims: the paper's qualitative statements (Sec. VI) measured on the histories of "
+        "{params.seeds} seeds"
+    input:
+        code=code("claims", "sweeps", "tables", "cases"),
+        metrics=rules.seed_statistics.input.metrics,
+        verification=[f"{seed_run_dir(s, c)}/verification.csv" for s, _, c in SEED_RUNS],
+    output:
+        csv=report("results/tables/claims.csv", caption="../report/claims_table.rst",
+                   category="Tables"),
+        markdown="results/tables/claims.md",
+        per_seed=f"{SEEDS_DIR}/claims_per_seed.csv",
+    params:
+        runs=lambda wildcards: run_arguments(SEED_RUNS),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+    localrule: True
+    log:
+        "logs/seeds/claims.log",
+    shell:
+        "python -m mhd_repro claims {params.runs} --exit-mach-target {params.target} "
+        "--out-dir $(dirname {output.csv}) --per-seed-out {output.per_seed} > {log} 2>&1"

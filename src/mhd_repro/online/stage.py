@@ -15,13 +15,14 @@ from pathlib import Path
 import pandas as pd
 import torch
 
+from ..cases import CASE_KEYS
 from ..config import load_config
 from . import bootstrapped, sequential, simultaneous
 from ..optimum import load_optimum
 from .common import finish, make_learner
 
-CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
-"""Case name -> algorithm module (Cases 1, 2, 3 of Sec. V)."""
+CASES = dict(zip(CASE_KEYS, (simultaneous, sequential, bootstrapped)))
+"""Case name -> algorithm module (Cases 1, 2, 3 of Sec. V, in cases.py's order)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

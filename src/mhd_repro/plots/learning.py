@@ -22,7 +22,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..sweeps import add_run_arguments, parse_runs  # noqa: E402
-from ..tables import CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
+from ..cases import CASE_KEYS as CASES  # noqa: E402
+from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
 from .style import LABELS, STAGE_STYLES, case_title, figure_style, save  # noqa: E402
 from .sweeps import CASE_COLOURS, _target_line  # noqa: E402
 

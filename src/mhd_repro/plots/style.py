@@ -12,6 +12,8 @@ from pathlib import Path
 
 import matplotlib
 
+from ..cases import CASES
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
@@ -19,22 +21,16 @@ RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsiz
       "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.5, "figure.dpi": 130}
 """Matplotlib settings of every result figure."""
 
-CASE_TITLES = {
-    "simultaneous": ("Case 1", "simultaneous all-sensor update", 4, 5),
-    "sequential": ("Case 2", "one sensor at a time, backward", 6, 7),
-    "bootstrapped": ("Case 3", "mixed Monte Carlo-bootstrapped", 8, 9),
-}
+CASE_TITLES = {key: (c.name, c.algorithm, c.q_figure, c.profile_figure)
+               for key, c in CASES.items()}
 """Case -> (paper's name, update algorithm of Sec. V, Q figure, profile figure)."""
 
 SENSORS = (1, 2, 3, 4)
 """Sensors i whose controller and Q network learn; each starts section i (sensor 5 only
 reads the exit). The channel's x splits into len(SENSORS) equal sections."""
 
-Q_PANEL_SENSORS = {"simultaneous": (1, 2, 3, 4), "sequential": (4, 3, 2, 1),
-                   "bootstrapped": (4, 3, 2, 1)}
-"""The sensor in panels (a)-(d) of Figs. 4, 6, 8, as the paper orders them: Fig. 4 from
-sensor 1; Figs. 6 and 8 from sensor 4, the order in which Cases 2 and 3 learn ("Fig. 6a
-illustrates the policy evaluation and improvement for sensor-4 location")."""
+Q_PANEL_SENSORS = {key: c.panel_sensors for key, c in CASES.items()}
+"""The sensor in panels (a)-(d) of Figs. 4, 6, 8, as the paper orders them (cases.py)."""
 
 SENSOR_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
 """Colour of sensor i = 1..4 (improvement markers of Cases 2 and 3 use them too)."""

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from .. import sweeps  # noqa: E402
-from ..tables import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
+from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
 from .style import (LABELS, Q_PANEL_SENSORS, SENSOR_COLOURS, STAGE_STYLES,  # noqa: E402
                     case_title, figure_style, save)
 
