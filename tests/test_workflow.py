@@ -152,6 +152,30 @@ def test_editing_the_plant_reruns_the_stages_and_every_figure(built_clone):
     assert {rule: jobs.get(rule) for rule in ALL_FIGURES} == ALL_FIGURES
 
 
+def readme_redraw_line() -> str:
+    lines = [line.strip() for line in (REPO / "README.md").read_text().splitlines()
+             if "--workflow-profile profiles/redraw" in line and line.strip().startswith("git")]
+    assert len(lines) == 1, "the README shows one redraw command"
+    return lines[0]
+
+
+@pytest.mark.parametrize("target", ["figures/fig8_case3_q.png", "results/tables/claims.md"])
+def test_the_readme_redraws_from_committed_results_alone(tmp_path, target):
+    """On a fresh clone (committed results, no trained networks) the README's one line
+    redraws a figure or a table and runs nothing but that."""
+    root = clone(tmp_path / "repo")
+    line = readme_redraw_line().replace("figures/fig8_case3_q.png", target)
+    env = {**os.environ, "PYTHONPATH": str(root / "src")}
+    done = subprocess.run(["bash", "-c", line], cwd=root, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    log = done.stdout + done.stderr
+    stats = log[log.index("Job stats:"):].split("total")[0]
+    ran = dict(re.findall(r"^(\w+)\s+(\d+)$", stats, flags=re.M))
+    assert set(ran) == {"figure_q" if target.endswith(".png") else "claims"}
+    assert (root / target).stat().st_size > 0
+
+
 def test_report_builds_with_the_figures_and_captions(built_clone):
     snakemake(built_clone, "--report", "report.html")
     html = (built_clone / "report.html").read_text()
