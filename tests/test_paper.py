@@ -1,36 +1,33 @@
-"""The paper check: exit Mach at (30 km, M 8) from a fresh run of the workflow against the
-paper's Sec. VI values, within 0.05. It gates CI.
+"""The paper check: the paper's four exit-Mach values at (30 km, M 8) (Sec. VI) judged as
+one more run of ours. Each seed of the config's ``seeds`` runs the whole chain; the paper
+reports one run, so its value passes if it lies in the 95% prediction interval of one run
+over our seeds (``results/tables/seeds.csv`` of a fresh run of the workflow). It gates CI.
 
-A value that honestly misses is marked ``xfail(strict=True)`` with the measured number and
-the reason, never passed by widening the tolerance: when the method improves and the value
-lands, the strict xfail fails and the mark must go.
+A value that honestly misses is ``xfail(strict=True, raises=AssertionError)`` with the
+measured interval and the reason, never passed by widening anything; the measured
+interval in the reason is itself checked, so it cannot go stale, and when the method
+improves and the value lands, the strict xfail fails and the mark must go.
 """
 
+import io
+
+import pandas as pd
 import pytest
 import workflow_run
 
-TOLERANCE = 0.05
-"""Exit Mach, absolute (issue 5)."""
-
-# The paper's Sec. VI (../shared/paper/README.md, "Reported results").
+# The paper's Sec. VI (../shared/paper/README.md, "Reported results"), carried here so
+# that the check does not read the package it checks.
 PAPER = {"before": 1.81, "simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
 
 MISSES = {
-    "before": "measured 1.624 (seed 0; paper 1.81): the off-line design on the actual plant. "
-              "Its controllers read the sensor states and raise the section-4 currents on the "
-              "actual plant (mean 23 vs 13 A/m^2 on the nominal model), which corrects most "
-              "of the model error; the nominal optimum flown open-loop on the actual plant "
-              "gives 1.805, near the paper's value.",
-    "sequential": "measured 1.494 (seed 0; paper 1.44): Case 2 reaches 1.449 after sensor 4's "
-                  "second improvement, and the upstream improvements of sensors 3-1 bring it "
-                  "back to 1.49; the learning is sensitive to last-bit changes (the fast-math "
-                  "build of the same code gave 1.484), so one seed decides little.",
-    "bootstrapped": "measured 1.450 (seed 0; paper 1.51): Case 3 overshoots at sensor 4's "
-                    "second improvement (1.439) and stays there; its 9-point mean cost ends "
-                    "at -5.967 (29% of the gap to the optimum closed). The fast-math build of "
-                    "the same code gave 1.477.",
+    "before": ((1.575, 1.665),
+               "the off-line design on the actual plant: its controllers read the sensor "
+               "states and raise the downstream currents on the actual plant, which corrects "
+               "most of the model error before any learning; the nominal optimum flown "
+               "open-loop on the actual plant gives 1.805, the paper's value (the README's "
+               "results)"),
 }
-"""Stage -> why it misses, with the measured value (update both with the method)."""
+"""Stage -> (measured 95% prediction interval, rounded to 3 decimals; why it misses)."""
 
 
 @pytest.fixture(scope="session")
@@ -38,18 +35,39 @@ def fresh(tmp_path_factory):
     return workflow_run.fresh_run(tmp_path_factory)
 
 
-def _exit_mach(fresh, stage: str) -> float:
-    if stage == "before":
-        return fresh.json("results/offline/design_metrics.json")["report_point"][
-            "exit_mach_actual"]
-    return fresh.json(f"results/online/{stage}/metrics.json")["after"]["report_exit_mach"]
+def exit_mach_row(fresh, stage: str) -> pd.Series:
+    table = pd.read_csv(io.StringIO(fresh.read("results/tables/seeds.csv")))
+    rows = table[(table.stage == stage) & (table.measure == "exit_mach")]
+    assert len(rows) == 1, stage
+    return rows.iloc[0]
 
 
-@pytest.mark.parametrize("stage", [
-    pytest.param(stage, marks=pytest.mark.xfail(strict=True, reason=MISSES[stage]))
-    if stage in MISSES else stage
-    for stage in PAPER])
-def test_exit_mach_at_30_km_mach_8_matches_the_paper(fresh, stage):
-    measured = _exit_mach(fresh, stage)
-    assert measured == pytest.approx(PAPER[stage], abs=TOLERANCE), (
-        f"{stage}: exit Mach {measured:.3f}, paper {PAPER[stage]}")
+def _mark(stage):
+    if stage not in MISSES:
+        return stage
+    (low, high), why = MISSES[stage]
+    return pytest.param(stage, marks=pytest.mark.xfail(
+        strict=True, raises=AssertionError,
+        reason=f"paper {PAPER[stage]} outside the measured interval {low:.3f}-{high:.3f}: {why}"))
+
+
+@pytest.mark.parametrize("stage", [_mark(stage) for stage in PAPER])
+def test_paper_value_is_a_plausible_run_of_ours(fresh, stage):
+    row = exit_mach_row(fresh, stage)
+    assert row.pi_low <= PAPER[stage] <= row.pi_high, (
+        f"{stage}: paper {PAPER[stage]}, our 95% prediction interval "
+        f"{row.pi_low:.3f}-{row.pi_high:.3f} over {row.seeds} seeds (mean {row['mean']:.3f})")
+
+
+@pytest.mark.parametrize("stage", list(MISSES))
+def test_a_miss_quotes_the_measured_interval(fresh, stage):
+    row = exit_mach_row(fresh, stage)
+    assert (round(row.pi_low, 3), round(row.pi_high, 3)) == MISSES[stage][0]
+
+
+def test_the_table_judges_the_paper_values_this_check_uses(fresh):
+    for stage, value in PAPER.items():
+        row = exit_mach_row(fresh, stage)
+        assert row.paper == value
+        assert bool(row.paper_in_interval) == (row.pi_low <= value <= row.pi_high)
+        assert row.seeds >= 10              # the config's ten seeds, never one

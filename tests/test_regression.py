@@ -2,25 +2,22 @@
 config (``workflow_run.py``), pins the pipeline's key metrics with pytest-regressions and
 reproduces the committed ``results/``.
 
-Tolerances are explicit and per quantity (the default ``isclose`` would be rtol 1e-5):
+Everything is compared exactly (atol 0, rtol 0; the default ``isclose`` would be rtol
+1e-5): the arithmetic is portable (``numerics.py``), so the same code and package versions
+give the same bits on any x86-64 Linux CPU with AVX2, with or without AVX-512
+(``test_portability.py`` checks the stages under the AVX2 code paths). The design and the
+on-line cases train tiny networks whose accept/reject decisions turn a last-bit change
+into a different result, so anything looser would only hide such a change; how much one
+run tells is the seed statistics' business (the ``seeds`` group, and ``test_paper.py``).
 
-- The optimum is a converged bounded L-BFGS-B (projected gradient ~1e-8) on a deterministic
-  plant: 1e-5 on its exit Mach and cost is far above round-off and far below anything
-  that matters.
-- The design and the on-line cases train tiny networks (L-BFGS, Levenberg-Marquardt,
-  accept/reject steps): same seed, same machine gives the same numbers, but the last bits
-  of a BLAS or instruction set can tip an accept/reject decision. Exit Mach to 1e-3 and
-  the 9-point mean cost J (about -6) to 1e-2 catch every real change of the method (the
-  paper check allows 0.05 in exit Mach) while allowing last-bit noise to settle; the
-  gap closed, (J_before - J_after)/(J_before - J_opt) with a denominator of about 0.4-0.5,
-  gets 0.03 accordingly.
-
-Regenerate the pinned files only on purpose (a change of the method), with
-``python -m pytest tests/test_regression.py --force-regen``, and say why in the commit.
+Regenerate the pinned files only on purpose (a change of the method or of its
+arithmetic), with ``python -m pytest tests/test_regression.py --force-regen``, and say
+why in the commit.
 """
 
 import io
 import json
+import subprocess
 
 import numpy as np
 import pandas as pd
@@ -28,10 +25,9 @@ import pytest
 import workflow_run
 
 CASES = ("simultaneous", "sequential", "bootstrapped")
-MACH_ATOL = 1e-3
-COST_ATOL = 1e-2
-GAP_ATOL = 0.03
-OPTIMUM_ATOL = 1e-5
+EXACT = {"atol": 0.0, "rtol": 0.0}
+STATISTICS = ["seeds", "mean", "sd", "min", "max", "main_seed", "pi_low", "pi_high"]
+"""Columns of results/tables/seeds.csv pinned per (stage, measure)."""
 
 
 @pytest.fixture(scope="session")
@@ -55,7 +51,7 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
     """
     optimum = json.loads(read("results/offline/optimum.json"))
     design = json.loads(read("results/offline/design_metrics.json"))
-    out = {"optimum": {}, "mach": {}, "cost": {}, "gap": {}}
+    out = {"optimum": {}, "mach": {}, "cost": {}, "gap": {}, "seeds": {}}
     for kind in ("nominal", "actual"):
         plant = optimum["plants"][kind]
         out["optimum"][f"optimum_{kind}_exit_mach"] = [p["exit_mach"] for p in plant["points"]]
@@ -76,17 +72,20 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
         out["cost"][f"{case}_mean_cost_per_improvement"] = [
             imp["mean_cost"] for imp in m["improvements"]]
         out["gap"][f"{case}_gap_closed"] = [m["gap_closed"]]
+    seeds = pd.read_csv(io.StringIO(read("results/tables/seeds.csv")))
+    for row in seeds.itertuples():
+        out["seeds"][f"{row.stage}_{row.measure}"] = [getattr(row, c) for c in STATISTICS]
     return {group: {name: np.asarray(v, float) for name, v in values.items()}
             for group, values in out.items()}
 
 
-TOLERANCE = {"optimum": OPTIMUM_ATOL, "mach": MACH_ATOL, "cost": COST_ATOL, "gap": GAP_ATOL}
+GROUPS = ("optimum", "mach", "cost", "gap", "seeds")
 
 
-@pytest.mark.parametrize("group", list(TOLERANCE))
+@pytest.mark.parametrize("group", GROUPS)
 def test_pipeline_metrics_are_pinned(fresh, num_regression, group):
     num_regression.check(key_metrics(fresh.read)[group], basename=f"metrics_{group}",
-                         default_tolerance={"atol": TOLERANCE[group], "rtol": 0.0})
+                         default_tolerance=EXACT)
 
 
 def test_pipeline_structure_is_pinned(fresh, data_regression):
@@ -142,38 +141,55 @@ def test_fresh_run_reproduces_the_committed_results(fresh):
         pytest.skip("results/ are not committed yet")
     fresh_metrics = key_metrics(fresh.read)
     committed = key_metrics(fresh.committed)
-    for group, tolerance in TOLERANCE.items():
+    for group in GROUPS:
         assert set(committed[group]) == set(fresh_metrics[group]), group
         off = {name: (committed[group][name].tolist(), value.tolist())
                for name, value in fresh_metrics[group].items()
-               if value.shape != committed[group][name].shape
-               or not np.all(np.abs(value - committed[group][name]) <= tolerance)}
-        assert not off, f"{group} (atol {tolerance}): committed vs fresh {off}"
+               if not np.array_equal(value, committed[group][name], equal_nan=True)}
+        assert not off, f"{group}: committed vs fresh {off}"
 
 
-@pytest.mark.parametrize("table", ["results", "table1_cost_weights"])
+def test_fresh_per_seed_results_are_the_committed_ones(fresh):
+    """Every committed small result of every seed (metrics, histories) comes back bit for
+    bit; only wall times may differ."""
+    listed = subprocess.run(["git", "-C", str(fresh.root), "ls-files", "results/seeds"],
+                            capture_output=True, text=True, check=True).stdout.split()
+    if not listed:
+        pytest.skip("results/seeds are not committed yet")
+    for path in listed:
+        new, old = fresh.read(path), fresh.committed(path)
+        if path.endswith(".json"):
+            new, old = without_timings(json.loads(new)), without_timings(json.loads(old))
+        elif path.endswith("runs.csv"):
+            new, old = (pd.read_csv(io.StringIO(t)) for t in (new, old))
+            pd.testing.assert_frame_equal(new, old, check_exact=True)
+            continue
+        assert new == old, path
+
+
+def without_timings(data):
+    if isinstance(data, dict):
+        return {k: without_timings(v) for k, v in data.items() if k != "seconds"}
+    if isinstance(data, list):
+        return [without_timings(v) for v in data]
+    return data
+
+
+@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds"])
 def test_fresh_tables_match_the_committed_ones(fresh, table):
     text = fresh.committed(f"results/tables/{table}.csv")
     if text is None:
         pytest.skip("results/tables are not committed yet")
     committed = pd.read_csv(io.StringIO(text))
     new = pd.read_csv(io.StringIO(fresh.read(f"results/tables/{table}.csv")))
-    assert list(new.columns) == list(committed.columns)
-    assert len(new) == len(committed)
-    atol = {"exit_mach": MACH_ATOL, "difference": MACH_ATOL, "exit_mach_min": MACH_ATOL,
-            "exit_mach_max": MACH_ATOL, "mean_cost": COST_ATOL, "gap_closed": GAP_ATOL}
-    for column in new.columns:
-        if column in atol:
-            np.testing.assert_allclose(new[column], committed[column], rtol=0,
-                                       atol=atol[column], err_msg=column)
-        else:          # labels, steps, the paper's values, the weights: exact
-            pd.testing.assert_series_equal(new[column], committed[column])
+    pd.testing.assert_frame_equal(new, committed, check_exact=True)
 
 
 def test_every_figure_and_table_is_built(fresh):
     for name in ["fig4_case1_q", "fig5_case1_profiles", "fig6_case2_q", "fig7_case2_profiles",
-                 "fig8_case3_q", "fig9_case3_profiles", "offline_design", "plant_validation"]:
+                 "fig8_case3_q", "fig9_case3_profiles", "offline_design", "plant_validation",
+                 "learning_curves"]:
         assert (fresh.root / "figures" / f"{name}.png").stat().st_size > 20_000, name
-    for name in ["results", "table1_cost_weights"]:
+    for name in ["results", "table1_cost_weights", "seeds"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()
