@@ -104,6 +104,7 @@ online:                        # spec section 6
     bootstrapped:              # Case 3: 775 steps
       schedule: [[150, 150], [125, 100], [90, 60], [50, 50]]   # sensor 4, 3, 2, 1
       step_limit: 0.35
+      frozen_window: 300       # samples of its own history a frozen downstream Q network is evaluated on (our choice; see online/bootstrapped.py)
 
 sweep:                         # `snakemake sweep`: the three cases per seed x model error
   seeds: [0, 1, 2]             # each its own off-line design, Q init and on-line runs (at the experiment's factor: those of `all`)

@@ -155,12 +155,13 @@ properties:
               step_limit: {$ref: "#/definitions/positive"}
           bootstrapped:
             type: object
-            required: [schedule, step_limit]
+            required: [schedule, step_limit, frozen_window]
             properties:
               schedule:
                 type: array
                 items: {type: array, items: {type: integer, minimum: 1}, minItems: 1}
               step_limit: {$ref: "#/definitions/positive"}
+              frozen_window: {type: integer, minimum: 1}
   sweep:
     type: object
     required: [seeds, recombination_factors]

@@ -7,12 +7,21 @@ Carlo errors (Eq. 17). Downstream Q networks keep being evaluated (not improved)
 they track the states the upstream changes send them. Shorter periods: sensor 4 150 + 150,
 sensor 3 125 + 100, sensor 2 90 + 60, sensor 1 50 + 50.
 
+A frozen downstream network is evaluated on its own history (its last ``frozen_window``
+samples), not on the learned sensor's 30-sample window: 30 consecutive passes cover one or
+two altitudes of the flight, and LM steps on them pulled the network towards the current
+leg and away from the other altitudes the verification averages over (seed 0: errors of
+0.21, 0.21, 0.08 at sensors 2-4 while frozen, against 0.01-0.14 for Case 2's untouched
+networks). All of a sensor's samples are valid targets of its Q-function: they were all
+taken after its downstream policies were frozen.
+
     for sensor = 4, 3, 2, 1:
         for each evaluation period of its schedule:
             for each time step:
                 fly one pass, the learned section exploring            (Eqs. 8-9)
                 sensors >= learned: Monte Carlo sample, one LM step    (Eq. 10)
-                    (the learned sensor's window also holds its bootstrapped targets)
+                    (the learned sensor's window also holds its bootstrapped targets;
+                     a frozen sensor's is its own history)
                 store T(learned - 1)                                   (Eq. 16)
             batch LM fits; improve the learned controller              (Eqs. 11-12)
 """
@@ -46,9 +55,11 @@ def bootstrapped_targets(learner: Learner, sensor: int, tuples: list[tuple]) -> 
 
 
 def learn(learner: Learner) -> None:
-    schedule = learner.config.raw["online"]["cases"]["bootstrapped"]["schedule"]
+    case = learner.config.raw["online"]["cases"]["bootstrapped"]
+    schedule, frozen_window = case["schedule"], case["frozen_window"]
     window = learner.settings["window"]
     tuples: dict[int, list[tuple]] = {i: [] for i in range(learner.sections)}
+    history: dict[int, list[Sample]] = {i: [] for i in range(learner.sections)}
     for k, sensor in enumerate(reversed(range(learner.sections))):
         for length in schedule[k]:
             boot = (bootstrapped_targets(learner, sensor, tuples[sensor])
@@ -58,15 +69,20 @@ def learn(learner: Learner) -> None:
                 episode, _ = learner.fly(explore=sensor)
                 for i, sample in monte_carlo_samples(episode, sensor).items():
                     period[i].append(sample)
-                    extra = boot if i == sensor else []
-                    learner.evaluate(i, period[i][-window:] + extra)
+                    history[i].append(sample)
+                    if i == sensor:
+                        learner.evaluate(i, period[i][-window:] + boot)
+                    else:
+                        learner.evaluate(i, history[i][-frozen_window:])
                 if sensor > 0:                                              # Eq. 16
                     w_next = episode.states[0, sensor]
                     tuples[sensor - 1].append((
                         episode.states[0, sensor - 1], episode.log_alpha[0, sensor - 1],
                         float(episode.utility[0, sensor - 1]),
                         w_next if np.all(np.isfinite(w_next)) else None))
-            for i, samples in period.items():
-                if samples:
-                    learner.batch_fit(i, samples + (boot if i == sensor else []))
+            if period[sensor] or boot:
+                learner.batch_fit(sensor, period[sensor] + boot)
+            for i in range(sensor + 1, learner.sections):
+                if history[i]:
+                    learner.batch_fit(i, history[i][-frozen_window:])
             learner.record_improvement([learner.improve(sensor, period_states(period[sensor]))])
