@@ -7,12 +7,12 @@ import torch
 from scipy.optimize import least_squares
 
 from conftest import small_config
-from mhd_repro.closed_loop import policy_log_alpha
+from mhd_repro.closed_loop import policy_log_alpha, rollout
 from mhd_repro.config import load_config
 from mhd_repro.flight import exploration_offset, flight
-from mhd_repro.levenberg_marquardt import Damping, lm_fit
+from mhd_repro.levenberg_marquardt import Damping, flat_parameters, lm_fit
 from mhd_repro.online import bootstrapped, sequential, simultaneous
-from mhd_repro.online.common import make_learner, monte_carlo_samples
+from mhd_repro.online.common import make_learner, monte_carlo_samples, period_states
 
 
 def test_lm_matches_scipy_least_squares():
@@ -72,12 +72,52 @@ def test_monte_carlo_targets_are_sums_of_section_utilities(learner):
             np.testing.assert_array_equal(s.state, episode.states[0, i])
 
 
-def test_policy_improvement_lowers_q_on_its_states(learner):
-    states = np.stack([learner.fly()[0].states[0, 1] for _ in range(20)])
-    result = learner.improve(1, states)
+def _weights(networks):
+    return [flat_parameters(n.net) for n in networks]
+
+
+@pytest.mark.parametrize("sensor", [1, 3])
+def test_policy_improvement_lowers_the_actual_cost_to_go_on_its_states(learner, sensor):
+    # One evaluation period of a sensor as the cases run it: passes exploring its
+    # section, the batch LM fit of its Q network on their Monte Carlo samples, then the
+    # improvement on their states. Judged on the actual plant, not on Q: the passes
+    # flown again from the sensor under the improved controller cost less on average
+    # (measured: -0.0073 for sensor 2, -0.349 for sensor 4). Without the fit the off-line
+    # Q, fitted on the nominal model, can point the wrong way: +0.033 for sensor 2 on
+    # Case 2's flight.
+    samples = [monte_carlo_samples(learner.fly(explore=sensor)[0], sensor)[sensor]
+               for _ in range(20)]
+    learner.batch_fit(sensor, samples)
+    states = period_states(samples)
+    before = rollout(learner.plant, learner.controllers, states, start=sensor).cost
+    z_before = policy_log_alpha(learner.controllers[sensor], states)
+    controllers, q_nets = _weights(learner.controllers), _weights(learner.q_networks)
+    result = learner.improve(sensor, states)
+    after = rollout(learner.plant, learner.controllers, states, start=sensor).cost
     assert result["accepted_steps"] > 0
-    assert result["q_after"] < result["q_before"]
-    assert result["rms_log_alpha_change"] <= learner.step_limit + 1e-12
+    assert after.mean() < before.mean(), after - before
+    # only the improved controller moved; no Q network did
+    for i, (old, new) in enumerate(zip(controllers, _weights(learner.controllers))):
+        assert torch.equal(old, new) == (i != sensor), i
+    assert all(map(torch.equal, q_nets, _weights(learner.q_networks)))
+    # the reported numbers are the networks' own
+    z_after = policy_log_alpha(learner.controllers[sensor], states)
+    with torch.no_grad():
+        q = [learner.q_networks[sensor](torch.as_tensor(states), torch.as_tensor(z)).mean().item()
+             for z in (z_before, z_after)]
+    assert [result["q_before"], result["q_after"]] == pytest.approx(q, rel=1e-12)
+    rms = np.sqrt(np.mean((z_after - z_before) ** 2))
+    assert result["rms_log_alpha_change"] == pytest.approx(rms, rel=1e-9)
+    assert 0 < rms <= learner.step_limit
+
+
+def test_a_zero_step_limit_changes_no_weight(learner):
+    states = np.stack([learner.fly()[0].states[0, 1] for _ in range(20)])
+    controllers = _weights(learner.controllers)
+    learner.step_limit = 0.0
+    result = learner.improve(1, states)
+    assert result["accepted_steps"] == 0 and result["rms_log_alpha_change"] == 0.0
+    assert all(map(torch.equal, controllers, _weights(learner.controllers)))
 
 
 def test_bootstrapped_target_is_equation_18(learner):
