@@ -1,6 +1,9 @@
 """On-line learning (Sec. V): the LM step, Monte Carlo and bootstrapped targets, policy
 improvement, schedules, exploration, verification period and determinism."""
 
+import copy
+from dataclasses import dataclass, field
+
 import numpy as np
 import pytest
 import torch
@@ -59,6 +62,7 @@ def test_exploration_touches_one_section():
 @pytest.fixture
 def learner(small_offline):
     config, design, q_nets, _ = small_offline
+    torch.set_num_threads(1)            # as the stage runs; tiny LM solves crawl on 2 threads
     return make_learner(config, "simultaneous", design, q_nets, 40, 0.2)
 
 
@@ -134,33 +138,241 @@ def test_bootstrapped_target_is_equation_18(learner):
     assert choked.target == 7.0                                # no downstream state: U_i alone
 
 
-def _run(case, module, small_offline):
-    config, design, q_nets, _ = small_offline
-    step_limit = config.raw["online"]["cases"][case]["step_limit"]
-    lrn = make_learner(config, case, design, q_nets, module.steps(config), step_limit)
+CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
+SCHEDULES = {
+    # 2 improvements of 20 steps (the small config's)
+    "simultaneous": {},
+    # two periods per sensor, so that the order of the loops shows: 4, 4, 3, 3, 2, 2, 1, 1
+    "sequential": {"online.cases.sequential.evaluation_steps": 5,
+                   "online.cases.sequential.improvements_per_sensor": 2},
+    # periods of different lengths, the last one past the verification at step 30
+    "bootstrapped": {"online.cases.bootstrapped.schedule": [[6, 4], [5, 4], [4, 3], [3, 3]]},
+}
+PERIODS = {
+    # (length, improved sensors 1-based) per evaluation period
+    "simultaneous": [(20, [1, 2, 3, 4])] * 2,
+    "sequential": [(5, [s]) for s in (4, 4, 3, 3, 2, 2, 1, 1)],
+    "bootstrapped": list(zip((6, 4, 5, 4, 4, 3, 3, 3), ([4], [4], [3], [3], [2], [2], [1], [1]))),
+}
+
+
+@dataclass
+class Recorded:
+    """A small run of one case with what its learner was asked to do, step by step."""
+
+    learner: object
+    config: object
+    episodes: list = field(default_factory=list)
+    """(pass step, Rollout, explored section) of every pass flown."""
+    evaluations: list = field(default_factory=list)
+    """(pass step, sensor, samples) of every semi-batch LM step."""
+    fits: list = field(default_factory=list)
+    """(step, sensor, samples) of every batch fit."""
+    improved: list = field(default_factory=list)
+    """(step, sensor, states) of every improvement."""
+    snapshots: list = field(default_factory=list)
+    """(step, controllers, Q networks): copies at the start and after every period."""
+
+    def periods(self):
+        """(first pass step, end step, 0-based sensors improved) per evaluation period."""
+        periods = PERIODS[self.learner.case]
+        ends = np.cumsum([length for length, _ in periods])
+        return [(end - length, end, [s - 1 for s in sensors])
+                for end, (length, sensors) in zip(ends, periods)]
+
+
+def _recorded_run(case, small_offline):
+    _, design, q_nets, _ = small_offline
+    config = small_config(**SCHEDULES[case])
+    module = CASES[case]
+    lrn = make_learner(config, case, design, q_nets, module.steps(config),
+                       config.raw["online"]["cases"][case]["step_limit"])
+    rec = Recorded(lrn, config)
+    torch.set_num_threads(1)            # as the stage runs; tiny LM solves crawl on 2 threads
+    fly, evaluate, batch_fit = lrn.fly, lrn.evaluate, lrn.batch_fit
+    improve, record_improvement = lrn.improve, lrn.record_improvement
+
+    def snapshot():
+        rec.snapshots.append((lrn.step, copy.deepcopy(lrn.controllers),
+                              copy.deepcopy(lrn.q_networks)))
+
+    def recording_fly(explore=None):
+        episode, explored = fly(explore)
+        rec.episodes.append((lrn.step - 1, episode, explored))
+        return episode, explored
+
+    def recording_evaluate(sensor, samples):
+        rec.evaluations.append((lrn.step - 1, sensor, list(samples)))
+        evaluate(sensor, samples)
+
+    def recording_batch_fit(sensor, samples):
+        rec.fits.append((lrn.step, sensor, list(samples)))
+        batch_fit(sensor, samples)
+
+    def recording_improve(sensor, states):
+        rec.improved.append((lrn.step, sensor, np.array(states)))
+        return improve(sensor, states)
+
+    def recording_record_improvement(details):
+        record_improvement(details)
+        snapshot()
+
+    lrn.fly, lrn.evaluate, lrn.batch_fit = recording_fly, recording_evaluate, recording_batch_fit
+    lrn.improve, lrn.record_improvement = recording_improve, recording_record_improvement
+    snapshot()
     module.learn(lrn)
-    return lrn
+    return rec
 
 
-@pytest.mark.parametrize("case,module", [("simultaneous", simultaneous),
-                                         ("sequential", sequential),
-                                         ("bootstrapped", bootstrapped)])
-def test_cases_follow_their_schedule_and_verify_every_30_steps(case, module, small_offline):
-    lrn = _run(case, module, small_offline)
-    config = small_offline[0]
-    assert lrn.step == module.steps(config) == len(lrn.flight_log)
+@pytest.fixture(scope="module")
+def recorded(small_offline):
+    """case -> its Recorded run (each case flown once per module)."""
+    runs = {}
+
+    def get(case):
+        if case not in runs:
+            runs[case] = _recorded_run(case, small_offline)
+        return runs[case]
+    return get
+
+
+def _reached(episode, sensor):
+    return bool(np.isfinite(episode.cost_to_go[0, sensor]))
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_cases_follow_their_schedule_and_verify_every_30_steps(case, recorded):
+    rec = recorded(case)
+    lrn = rec.learner
+    assert lrn.step == CASES[case].steps(rec.config) == len(lrn.flight_log)
+    assert lrn.step == sum(length for length, _ in PERIODS[case])
     steps = sorted({row["step"] for row in lrn.verification})
     assert steps == list(range(0, lrn.step, 30))
     explored = [row["explored_section"] for row in lrn.flight_log]
     if case == "simultaneous":
         assert set(explored) == {1, 2, 3, 4}
     else:                                                      # the learned section explores
-        assert explored[0] == 4 and explored[-1] == 1 and explored == sorted(explored, reverse=True)
+        assert explored == [s for length, (s,) in PERIODS[case] for _ in range(length)]
+    # one improvement per period, at its end, of the case's sensors
+    assert [(imp["step"], sorted(u["sensor"] for u in imp["updates"]))
+            for imp in lrn.improvements] == \
+        [(end, [s + 1 for s in sensors]) for _, end, sensors in rec.periods()]
 
 
-def test_same_seed_same_history(small_offline):
-    a = _run("simultaneous", simultaneous, small_offline)
-    b = _run("simultaneous", simultaneous, small_offline)
+@pytest.mark.parametrize("case", CASES)
+def test_each_sensor_is_improved_on_the_states_its_period_reached(case, recorded):
+    # A sensor's improvement sees the states of the period's passes that explored at or
+    # upstream of it and reached it, in the order flown.
+    rec = recorded(case)
+    improved = iter(rec.improved)
+    for first, end, sensors in rec.periods():
+        for sensor in sensors:
+            step, got_sensor, states = next(improved)
+            expected = [ep.states[0, sensor] for k, ep, explored in rec.episodes
+                        if first <= k < end and explored <= sensor and _reached(ep, sensor)]
+            assert (step, got_sensor) == (end, sensor)
+            assert len(expected) > 0
+            np.testing.assert_array_equal(states, np.stack(expected))
+    assert next(improved, None) is None
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_each_pass_updates_the_q_networks_its_case_evaluates(case, recorded):
+    # The semi-batch LM steps of every pass: which sensors, and on which window (the
+    # period's last 30 Monte Carlo samples; Case 3 adds its bootstrapped targets).
+    rec = recorded(case)
+    window = rec.config.raw["online"]["window"]
+    assert [k for k, _, _ in rec.episodes] == list(range(rec.learner.step))
+    calls = {}
+    for k, sensor, samples in rec.evaluations:
+        calls.setdefault(k, []).append((sensor, samples))
+    for first, end, sensors in rec.periods():
+        period = {i: [] for i in range(4)}
+        for k, episode, explored in rec.episodes[first:end]:
+            low = explored if case == "simultaneous" else sensors[0]
+            high = sensors[0] + 1 if case == "sequential" else 4
+            evaluated = [i for i in range(low, high) if _reached(episode, i)]
+            assert [sensor for sensor, _ in calls.get(k, [])] == evaluated, k
+            for sensor, samples in calls.get(k, []):
+                period[sensor].append((episode.states[0, sensor],
+                                       episode.cost_to_go[0, sensor]))
+                mc = period[sensor][-window:]
+                assert len(samples) >= len(mc)
+                for s, (w, target) in zip(samples, mc):
+                    np.testing.assert_array_equal(s.state, w)
+                    assert s.target == target
+                extra = len(samples) - len(mc)
+                assert extra == 0 or (case == "bootstrapped" and sensor == sensors[0] < 3)
+
+
+def _moved(before, after):
+    """Indices of the networks whose weights differ between two copies of a list."""
+    return {i for i, (a, b) in enumerate(zip(_weights(before), _weights(after)))
+            if not torch.equal(a, b)}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_period_moves_only_the_networks_its_case_trains(case, recorded):
+    # Case 1 evaluates and improves all four; Case 2 one sensor's Q network and
+    # controller, the others frozen; Case 3 also keeps evaluating the Q networks
+    # downstream of the learned sensor.
+    rec = recorded(case)
+    periods = rec.periods()
+    assert len(rec.snapshots) == len(periods) + 1
+    for (_, c0, q0), (_, c1, q1), (_, _, sensors) in zip(rec.snapshots, rec.snapshots[1:],
+                                                          periods):
+        evaluated = {"simultaneous": {0, 1, 2, 3}, "sequential": set(sensors),
+                     "bootstrapped": set(range(sensors[0], 4))}[case]
+        assert _moved(c0, c1) == set(sensors)
+        assert _moved(q0, q1) == evaluated
+
+
+def test_case_3_bootstrapped_targets_reach_the_learned_sensors_fits(recorded):
+    # While sensor i+1 is learned, every pass stores T(i) (Eq. 16). Each period of sensor
+    # i then appends U_i + Q(i+1)(w_{i+1}, policy_{i+1}(w_{i+1})) for all of them, with
+    # the networks as the period starts (Eq. 18), to its LM windows and its batch fit.
+    rec = recorded("bootstrapped")
+    periods = rec.periods()
+    snapshots = {step: (c, q) for step, c, q in rec.snapshots}
+    window = rec.config.raw["online"]["window"]
+    for first, end, (learned,) in periods:
+        if learned == 3:
+            continue
+        flown = [ep for k, ep, _ in rec.episodes
+                 if any(a <= k < b and s == [learned + 1] for a, b, s in periods)]
+        controllers, q_nets = snapshots[first]
+        expected = []
+        for ep in flown:
+            w_next = ep.states[0, learned + 1]
+            target = float(ep.utility[0, learned])
+            if np.all(np.isfinite(w_next)):
+                z = policy_log_alpha(controllers[learned + 1], w_next[None])
+                with torch.no_grad():
+                    target += q_nets[learned + 1](torch.as_tensor(w_next[None]),
+                                                  torch.as_tensor(z)).item()
+            expected.append((ep.states[0, learned], ep.log_alpha[0, learned], target))
+        lists = [samples for k, sensor, samples in rec.evaluations
+                 if first <= k < end and sensor == learned]
+        lists += [samples for step, sensor, samples in rec.fits
+                  if step == end and sensor == learned]
+        assert len(lists) == end - first + 1
+        for n, samples in enumerate(lists):
+            mc = min(n + 1, window) if n < end - first else end - first
+            boot = samples[mc:]
+            assert len(boot) == len(expected)
+            for s, (w, z, target) in zip(boot, expected):
+                np.testing.assert_array_equal(s.state, w)
+                np.testing.assert_array_equal(s.log_alpha, z)
+                assert s.target == pytest.approx(target, rel=1e-12)
+
+
+def test_same_seed_same_history(small_offline, recorded):
+    a = recorded("simultaneous").learner
+    config, design, q_nets, _ = small_offline
+    torch.set_num_threads(1)
+    b = make_learner(config, "simultaneous", design, q_nets, simultaneous.steps(config),
+                     config.raw["online"]["cases"]["simultaneous"]["step_limit"])
+    simultaneous.learn(b)
     assert a.flight_log == b.flight_log
     assert a.verification == b.verification
     assert a.improvements == b.improvements
