@@ -2,7 +2,6 @@
 
 import argparse
 import copy
-import json
 
 import numpy as np
 import pytest
@@ -97,14 +96,34 @@ def test_command_writes_what_load_optimum_reads(config, tmp_path):
     saved = load_optimum(tmp_path)
     assert list(saved.currents.columns) == ["plant", "altitude_km", "mach", "group", "current"]
     assert len(saved.currents) == 2 * config.channel.groups
+    # Every number of optimum.json re-derived from the currents in the CSV: flown on the
+    # plant, re-integrated with the solve_ivp reference, and averaged.
+    inlet = Plant(config).inlet(30.0, 8.0)
     for kind in Plant.KINDS:
+        plant = Plant(config, kind)
         entry = saved.point(kind, 30.0, 8.0)
+        currents = saved.profile(kind, 30.0, 8.0)
+        assert entry["current_min"] == currents.min() and entry["current_max"] == currents.max()
+        flown = plant.fly(30.0, 8.0, currents)
+        assert flown.cost[0] == pytest.approx(entry["cost"], abs=1e-12)
+        assert flown.exit_mach[0] == pytest.approx(entry["exit_mach"], abs=1e-12)
+        assert entry["choked"] is bool(flown.choked[0]) is False and entry["x_choke"] is None
+        assert saved.metrics["plants"][kind]["mean_cost"] == pytest.approx(flown.cost[0],
+                                                                           abs=1e-12)
+        ref = reference_check(plant, inlet[0], currents)
+        assert entry["reference"] == pytest.approx(ref, abs=1e-12)
         assert entry["reference"]["exit_mach_error"] < 1e-4
         assert abs(entry["restart"]["cost_difference"]) < 1e-6
-        assert saved.metrics["plants"][kind]["mean_cost"] == entry["cost"]
-        flown = Plant(config, kind).fly(30.0, 8.0, saved.profile(kind, 30.0, 8.0))
-        assert flown.cost[0] == pytest.approx(entry["cost"], abs=1e-12)
+        profile = saved.metrics["report_point"]["profiles"][kind]
+        assert profile["current"] == currents.tolist()
+        np.testing.assert_allclose(profile["mach"], plant.profile(30.0, 8.0, currents)["mach"],
+                                   rtol=1e-12)
     # the nominal optimum on the actual plant exits higher: less n_e, less extraction
+    nominal = saved.profile("nominal", 30.0, 8.0)
     on_actual = saved.metrics["nominal_optimum_on_actual"]["points"][0]
+    flown = Plant(config, "actual").fly(30.0, 8.0, nominal)
+    assert on_actual["cost"] == pytest.approx(flown.cost[0], abs=1e-12)
+    assert on_actual["exit_mach"] == pytest.approx(flown.exit_mach[0], abs=1e-12)
     assert on_actual["exit_mach"] > saved.point("nominal", 30.0, 8.0)["exit_mach"] + 0.1
-    assert json.loads((tmp_path / "optimum.json").read_text()) == saved.metrics
+    assert saved.metrics["report_point"]["profiles"]["nominal_on_actual"]["current"] == \
+        nominal.tolist()
