@@ -36,22 +36,25 @@ def test_reference_pass(capsys, plant, exit_mach, cost):
     result = simulate_json(capsys, "--altitude", "30", "--mach", "8.0", "--current", "11",
                            "--plant", plant)
     assert KEYS <= result.keys()
-    assert result["exit_mach"] == pytest.approx(exit_mach, abs=1e-4)
-    assert result["cost"] == pytest.approx(cost, abs=1e-4)
+    # test_plant.py's tolerance: half a unit of the printed digit plus 1e-6 (measured:
+    # |dM| 4.9e-6 and 2.1e-6, |dJ| 3.7e-6 and 4.2e-6)
+    assert result["exit_mach"] == pytest.approx(exit_mach, abs=6e-6)
+    assert result["cost"] == pytest.approx(cost, abs=6e-6)
     assert result["choked"] is False and result["x_choke"] is None
     assert len(result["sensor_mach"]) == 5 and len(result["section_utility"]) == 4
     assert result["sensor_mach"][0] == pytest.approx(8.0)
     assert result["sensor_mach"][-1] == result["exit_mach"]
-    # The section utilities and the exit terms add up to J.
-    assert sum(result["section_utility"]) == pytest.approx(result["cost"], rel=1e-9)
+    # The section utilities and the exit terms add up to J (measured: exactly).
+    assert sum(result["section_utility"]) == pytest.approx(result["cost"], rel=1e-12)
 
 
 def test_choked_pass_has_nulls_downstream(capsys):
     # Spec reference: 30 km, M 8, 30 A/m^2 chokes at x = 2.2462 m with J = 3.52927.
     result = simulate_json(capsys, "--altitude", "30", "--mach", "8", "--current", "30")
     assert result["choked"] is True
-    assert result["x_choke"] == pytest.approx(2.2462, abs=1e-3)
-    assert result["cost"] == pytest.approx(3.52927, abs=1e-4)
+    # as test_plant.py (measured: |dx_choke| 4.1e-5 m, |dJ| 8.5e-8)
+    assert result["x_choke"] == pytest.approx(2.2462, abs=6e-5)
+    assert result["cost"] == pytest.approx(3.52927, abs=6e-6)
     assert result["sensor_mach"][3:] == [None, None]     # sensors at 2.25 m and 3 m
     assert result["section_utility"][3] is None
     assert None not in result["section_utility"][:3]
@@ -59,10 +62,11 @@ def test_choked_pass_has_nulls_downstream(capsys):
 
 def test_power_budget_matches_the_spec_anchor(capsys):
     result = simulate_json(capsys, "--altitude", "30", "--mach", "8", "--current", "11")
-    assert result["mass_flow_kg_s"] == pytest.approx(2.78, abs=0.01)
+    # the anchor's rounding, half a unit of its last digit (measured: 2.7772 kg/s, 2.123 MW)
+    assert result["mass_flow_kg_s"] == pytest.approx(2.78, abs=0.005)
     # Q_b = j_b eps_b / Z over the channel volume 0.0625 m^2 x 3 m, exactly.
     assert result["beam_power_w"] == pytest.approx(11 * 20e3 / 0.25 * 0.0625 * 3.0, rel=1e-12)
-    assert result["electrical_power_w"] == pytest.approx(2.1e6, rel=0.05)
+    assert result["electrical_power_w"] == pytest.approx(2.1e6, abs=0.05e6)
 
 
 def test_energy_balance_agrees_with_the_extracted_power_integral(capsys):
@@ -75,7 +79,7 @@ def test_energy_balance_agrees_with_the_extracted_power_integral(capsys):
     ch, pl = config.channel, config.plasma
     sigma = ELEMENTARY_CHARGE * n_e * pl.mobility_density * AIR_MOLECULE_MASS / rho
     p_el = ch.load_factor * (1 - ch.load_factor) * sigma * v ** 2 * ch.magnetic_field ** 2
-    # Simpson on the 3 cm group grid; the unresolved inlet transient costs ~0.1 %.
+    # Simpson on the 3 cm group grid; the unresolved inlet transient costs 0.23 % (measured).
     h = passes.x[1] - passes.x[0]
     integral = h / 3 * (p_el[0] + 4 * p_el[1:-1:2].sum() + 2 * p_el[2:-1:2].sum() + p_el[-1])
     assert result["electrical_power_w"] == pytest.approx(integral * ch.area, rel=5e-3)
@@ -84,9 +88,10 @@ def test_energy_balance_agrees_with_the_extracted_power_integral(capsys):
 def test_no_beam_no_interaction(capsys):
     """Without ionization the seed n_e gives no MHD interaction: the flow passes unchanged."""
     result = simulate_json(capsys, "--altitude", "30", "--mach", "8", "--current", "0")
-    assert result["exit_mach"] == pytest.approx(8.0, rel=1e-3)
+    # measured: exit Mach 7.2e-6 below 8, P_el 5.6 W (of 2.1 MW at 11 A/m^2)
+    assert result["exit_mach"] == pytest.approx(8.0, rel=2e-5)
     assert result["beam_power_w"] == 0.0
-    assert abs(result["electrical_power_w"]) < 1e3
+    assert abs(result["electrical_power_w"]) < 15.0
 
 
 def test_file_with_100_values(tmp_path, capsys):
@@ -194,7 +199,7 @@ def test_installed_entry_points():
                          "--mach", "8", "--current", "11", "--json"],
                         capture_output=True, text=True, timeout=120)
     assert ok.returncode == 0, ok.stderr
-    assert json.loads(ok.stdout)["exit_mach"] == pytest.approx(1.52128, abs=1e-4)
+    assert json.loads(ok.stdout)["exit_mach"] == pytest.approx(1.52128, abs=6e-6)
     bad = subprocess.run([sys.executable, "-m", "mhd_repro", "simulate", "--altitude", "30",
                           "--mach", "0.9", "--current", "11"],
                          capture_output=True, text=True, timeout=120)
