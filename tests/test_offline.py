@@ -37,6 +37,7 @@ def test_best_uniform_current_beats_its_neighbours():
 
 def test_predictors_beat_the_trivial_baseline(small_offline):
     _, _, _, design = small_offline
+    # measured: held-out rms 0.10-0.38 of the trivial one (0.42 at worst over seeds 0-2)
     for entry in design.metrics["sweeps"][-1]:
         fit = entry["predictor"]
         assert np.all(np.array(fit["held_out_rms"]) < 0.5 * np.array(fit["trivial_rms"])), entry
@@ -44,6 +45,8 @@ def test_predictors_beat_the_trivial_baseline(small_offline):
 
 def test_design_is_judged_on_the_plant_close_to_its_prediction(small_offline):
     _, _, _, design = small_offline
+    # measured: 0.007-0.027 per sensor (0.062 and 0.066 at worst with seeds 1 and 2, so
+    # 0.1 stays: the small design's training is chaotic in this)
     for entry in design.metrics["sweeps"][-1]:
         assert abs(entry["predicted_objective"] - entry["plant_objective"]) < 0.1, entry
 
@@ -56,7 +59,8 @@ def test_value_networks_fit_the_achieved_cost_to_go(small_offline):
     r = rollout(plant, controllers, inlet)
     with torch.no_grad():
         v1 = values[0](torch.as_tensor(inlet)).numpy()
-    np.testing.assert_allclose(v1, r.cost, atol=0.5)
+    # measured: |V* - J| 0.006, 0.003, 0.064 (0.091 at worst over seeds 0-2)
+    np.testing.assert_allclose(v1, r.cost, rtol=0, atol=0.2)
 
 
 def test_design_is_deterministic_under_the_seed(small_offline):
@@ -77,17 +81,21 @@ def test_q_networks_fit_equation_7(small_offline):
         w, z, q = qinit.q_samples(config, controllers, values, rng, i, 100)
         with torch.no_grad():
             pred = q_nets[i](torch.as_tensor(w), torch.as_tensor(z)).numpy()
-        assert np.sqrt(np.mean((pred - q) ** 2)) < 0.25 * np.std(q) + 0.05
+        # measured: rms 0.034 (sensor 1, std of Q 1.20) and 0.026 (sensor 4, std 0.22);
+        # 0.060 at worst over seeds 0-2
+        assert np.sqrt(np.mean((pred - q) ** 2)) < 0.1
 
 
-def test_design_is_within_0_05_of_the_nominal_optimum_at_every_point(tmp_path_factory):
+def test_design_is_within_0_03_of_the_nominal_optimum_at_every_point(tmp_path_factory):
     """From the session's fresh workflow run: the DP design on the nominal model against the
-    direct optimum of its 100 currents. Measured: the design is 0.002-0.011 above the
-    optimum at every point; 0.05 is ~1% of |J|."""
+    direct optimum of its 100 currents. Measured: the design is 0.0017-0.0135 above the
+    optimum at every point with this code (0.0018-0.0098 in the results committed before
+    the interpolated baseline; 9-point means 0.0048-0.0076 over the sweep's seeds 0-2);
+    0.03 is 2.2 times the largest."""
     import workflow_run
     fresh = workflow_run.fresh_run(tmp_path_factory)
     design = fresh.json("results/offline/design_metrics.json")["points"]["nominal"]
     optimum = fresh.json("results/offline/optimum.json")["plants"]["nominal"]["points"]
     gap = np.array(design["cost"]) - np.array([p["cost"] for p in optimum])
     assert np.all(gap >= -1e-6)              # nothing beats the optimum
-    assert np.all(gap < 0.05), gap
+    assert np.all(gap < 0.03), gap
