@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 import synthetic_results as synth
+from matplotlib.colors import to_rgba
 from matplotlib.patches import StepPatch
 
 from mhd_repro.cli import main
@@ -129,6 +130,38 @@ def test_offline_figure_two_plants_with_the_nominal_optimum_only_on_the_actual()
     # both columns share each row's scale, so the plants compare at a glance
     assert titled["(a)"].get_ylim() == titled["(b)"].get_ylim()
     assert titled["(c)"].get_ylim() == titled["(d)"].get_ylim()
+
+
+def test_offline_figure_draws_each_saved_profile_under_its_own_name():
+    # Every Mach line and current step is the saved profile its legend names: design from
+    # design_metrics.json, the optimum and the nominal optimum on the actual plant from
+    # optimum.json (a swap of any two would draw the right shapes under the wrong names).
+    design, optimum = synth.design_metrics(), synth.optimum_metrics()
+    saved = {"nominal": {"design": design["report_point"]["profiles"]["nominal"],
+                         "optimum": optimum["report_point"]["profiles"]["nominal"]},
+             "actual": {"design": design["report_point"]["profiles"]["actual"],
+                        "optimum": optimum["report_point"]["profiles"]["actual"],
+                        "nominal_on_actual":
+                            optimum["report_point"]["profiles"]["nominal_on_actual"]}}
+    fig = offline.offline_design_figure(offline.design_profiles(design, optimum),
+                                        synth.REPORT_POINT, exit_mach_target=1.5)
+    titled = {ax.get_title(loc="left")[:3]: ax for ax in fig.axes if ax.get_title(loc="left")}
+    for kind, mach_panel, current_panel in (("nominal", "(a)", "(c)"), ("actual", "(b)", "(d)")):
+        assert kind in titled[mach_panel].get_title(loc="left")
+        lines = {ln.get_label(): ln for ln in titled[mach_panel].get_lines()
+                 if len(ln.get_xdata()) == 101}
+        steps = [p for p in titled[current_panel].patches if isinstance(p, StepPatch)]
+        assert len(lines) == len(steps) == len(saved[kind])
+        for name, profile in saved[kind].items():
+            style = offline.STYLES[name]
+            label = (f"{style['label']}: exit M {profile['exit_mach']:.3f}, "
+                     f"J {profile['cost']:.3f}")
+            line = lines[label]
+            np.testing.assert_array_equal(line.get_ydata(), profile["mach"])
+            assert (line.get_color(), line.get_linestyle()) == (style["color"], style["ls"])
+            (step,) = [p for p in steps if np.array_equal(p.get_data()[0], profile["current"])]
+            assert step.get_edgecolor() == to_rgba(style["color"])
+            assert step.get_linestyle() == style["ls"]
 
 
 def test_offline_figure_names_a_missing_profile():
