@@ -7,13 +7,16 @@ would find them up to date and compute nothing. The clone's ``src`` goes first o
 PYTHONPATH, so the run uses the committed code even where another checkout is installed.
 
 Set ``MHD_REPRO_FRESH_RUN=/some/dir`` to keep the run there and reuse it in later sessions
-(for working on the tests themselves); CI leaves it unset and always computes afresh.
+(for working on the tests themselves); CI leaves it unset and always computes afresh. The
+kept run records the commit it ran; a later commit clones and computes afresh, so that
+``--force-regen`` never pins the results of older code.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import time
 from dataclasses import dataclass
@@ -53,12 +56,22 @@ class FreshRun:
 _RUN: FreshRun | None = None
 
 
+def head_commit(repo: Path) -> str:
+    """The commit checked out in ``repo``."""
+    return subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+
+
 def _run_workflow(root: Path) -> FreshRun:
     marker = root / ".fresh_run_seconds"
+    commit = head_commit(REPO)
     if marker.exists():
-        return FreshRun(root, float(marker.read_text()))
-    if not root.exists():
-        subprocess.run(["git", "clone", "-q", str(REPO), str(root)], check=True)
+        ran, _, seconds = marker.read_text().partition(" ")
+        if ran == commit:
+            return FreshRun(root, float(seconds))
+    if root.exists():                  # another commit's run, or one that did not finish
+        shutil.rmtree(root)
+    subprocess.run(["git", "clone", "-q", str(REPO), str(root)], check=True)
     env = {**os.environ, "PYTHONPATH": str(root / "src")}
     log = root.parent / "fresh_run.log"
     start = time.perf_counter()
@@ -69,7 +82,7 @@ def _run_workflow(root: Path) -> FreshRun:
     if done.returncode != 0:
         pytest.fail(f"snakemake -c2 all failed in the fresh clone {root}; last lines of "
                     f"{log}:\n" + "\n".join(log.read_text().splitlines()[-40:]))
-    marker.write_text(f"{seconds:.1f}")
+    marker.write_text(f"{head_commit(root)} {seconds:.1f}")
     return FreshRun(root, seconds)
 
 
