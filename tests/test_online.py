@@ -279,13 +279,16 @@ def test_each_sensor_is_improved_on_the_states_its_period_reached(case, recorded
 @pytest.mark.parametrize("case", CASES)
 def test_each_pass_updates_the_q_networks_its_case_evaluates(case, recorded):
     # The semi-batch LM steps of every pass: which sensors, and on which window (the
-    # period's last 30 Monte Carlo samples; Case 3 adds its bootstrapped targets).
+    # period's last 30 Monte Carlo samples; Case 3 adds its bootstrapped targets, and
+    # evaluates a frozen downstream sensor on its own history, last frozen_window samples).
     rec = recorded(case)
     window = rec.config.raw["online"]["window"]
+    frozen_window = rec.config.raw["online"]["cases"]["bootstrapped"]["frozen_window"]
     assert [k for k, _, _ in rec.episodes] == list(range(rec.learner.step))
     calls = {}
     for k, sensor, samples in rec.evaluations:
         calls.setdefault(k, []).append((sensor, samples))
+    history = {i: [] for i in range(4)}
     for first, end, sensors in rec.periods():
         period = {i: [] for i in range(4)}
         for k, episode, explored in rec.episodes[first:end]:
@@ -294,9 +297,11 @@ def test_each_pass_updates_the_q_networks_its_case_evaluates(case, recorded):
             evaluated = [i for i in range(low, high) if _reached(episode, i)]
             assert [sensor for sensor, _ in calls.get(k, [])] == evaluated, k
             for sensor, samples in calls.get(k, []):
-                period[sensor].append((episode.states[0, sensor],
-                                       episode.cost_to_go[0, sensor]))
-                mc = period[sensor][-window:]
+                sample = (episode.states[0, sensor], episode.cost_to_go[0, sensor])
+                period[sensor].append(sample)
+                history[sensor].append(sample)
+                frozen = case == "bootstrapped" and sensor > sensors[0]
+                mc = history[sensor][-frozen_window:] if frozen else period[sensor][-window:]
                 assert len(samples) >= len(mc)
                 for s, (w, target) in zip(samples, mc):
                     np.testing.assert_array_equal(s.state, w)
