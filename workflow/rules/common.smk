@@ -5,6 +5,7 @@ import yaml
 
 try:
     from mhd_repro.cases import CASES as CASE_INFO
+    from mhd_repro.code_inputs import code_inputs
     from mhd_repro.config import from_mapping
 except ImportError as err:
     raise ImportError(f"{err}: install the package first, pip install -e .") from None
@@ -25,17 +26,15 @@ if yaml.safe_load(Path(CONFIG_FILE).read_text()) != config:
     )
 
 
-def code(*modules):
-    """Source files of mhd_repro modules (e.g. "plant", "online.common"), as code inputs.
+def code(entry):
+    """Source files the stage module `entry` (e.g. "validation", "plots.online") runs, as
+    code inputs: it and the package modules it imports, transitively, with the packages'
+    __init__.py (so __init__.py and numerics.py for every rule), read statically from src/.
 
-    Snakemake tracks only a rule's command text; listing the modules a step runs makes
-    an edit of the plant rerun the plant's descendants and nothing else.
+    Snakemake tracks only a rule's command text; the code inputs make an edit of the
+    plant rerun the plant's descendants and nothing else.
     """
-    # The package's __init__ pins the libraries' code paths (numerics.py) before they load:
-    # every step depends on both.
-    return ["src/mhd_repro/__init__.py", "src/mhd_repro/numerics.py"] + [
-        f"src/mhd_repro/{m.replace('.', '/')}.py" for m in modules
-        if m not in ("__init__", "numerics")]
+    return code_inputs(entry, src="src")
 
 
 def sections(*names):

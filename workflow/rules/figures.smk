@@ -9,8 +9,6 @@ PROFILE_FIGURES = {key: case.profile_figure_file for key, case in CASE_INFO.item
 CASE_OF_FIGURE = {name: case for figures in (Q_FIGURES, PROFILE_FIGURES)
                   for case, name in figures.items()}
 
-PLOT_CODE = code("plots.style", "plots.__init__", "config", "cases")
-
 FIGURES = (
     [f"figures/{name}_q.png" for name in Q_FIGURES.values()]
     + [f"figures/{name}_profiles.png" for name in PROFILE_FIGURES.values()]
@@ -33,7 +31,7 @@ rule figure_q:
         "Figure {wildcards.figure}: average Q per sensor, actual and network, against the "
         "time step"
     input:
-        code=PLOT_CODE + code("plots.online", "plots.channel"),
+        code=code("plots.online"),
         # the on-line outputs of the case this figure belongs to
         metrics=lambda w: expand(rules.online.output.metrics, case=CASE_OF_FIGURE[w.figure]),
         verification=lambda w: expand(rules.online.output.verification,
@@ -57,7 +55,7 @@ rule figure_profiles:
         "Figure {wildcards.figure}: Mach number and beam current along the channel at the "
         "report point, before and after"
     input:
-        code=PLOT_CODE + code("plots.online", "plots.channel"),
+        code=code("plots.online"),
         metrics=lambda w: expand(rules.online.output.metrics, case=CASE_OF_FIGURE[w.figure]),
     output:
         report("figures/{figure}_profiles.png", caption="../report/figure_profiles.rst",
@@ -79,7 +77,7 @@ rule figure_offline_design:
     message:
         "Figure: off-line design vs. the direct optimum along the channel, both plants"
     input:
-        code=PLOT_CODE + code("plots.offline", "plots.channel"),
+        code=code("plots.offline"),
         design=rules.offline_design.output.metrics,
         optimum=rules.optimum.output.metrics,
     output:
@@ -99,7 +97,7 @@ rule tables:
     message:
         "Tables: Table I (cost weights) and the results table, CSV and Markdown"
     input:
-        code=code("tables", "cases", "config"),
+        code=code("tables"),
         simultaneous=expand(rules.online.output.metrics, case="simultaneous"),
         sequential=expand(rules.online.output.metrics, case="sequential"),
         bootstrapped=expand(rules.online.output.metrics, case="bootstrapped"),

@@ -7,8 +7,7 @@ rule optimum:
         "True optimum: 100 beam currents per pass by L-BFGS-B with adjoint gradients, "
         "9 points x 2 plants, re-checked with solve_ivp"
     input:
-        code=code("optimum", "gradient", "plant", "reference", "atmosphere", "config",
-                  "constants"),
+        code=code("optimum"),
     output:
         metrics="results/offline/optimum.json",
         currents="results/offline/optimum_currents.csv",
@@ -34,8 +33,7 @@ rule offline_design:
         "Off-line design on the nominal model: section predictors, controllers 4..1 by "
         "predictive control + DP, V* networks"
     input:
-        code=code("offline", "closed_loop", "fitting", "flight", "networks", "plant",
-                  "atmosphere", "config", "constants"),
+        code=code("offline"),
         validation=rules.plant_validation.output.metrics,
     output:
         design="results/offline/design.pt",
@@ -59,7 +57,7 @@ rule q_init:
     message:
         "Q-network initialisation from the design (Eq. 7)"
     input:
-        code=code("qinit", "offline", "closed_loop", "fitting", "networks", "plant", "config"),
+        code=code("qinit"),
         design=rules.offline_design.output.design,
     output:
         q_networks="results/offline/q_networks.pt",

@@ -13,8 +13,7 @@ rule online:
     message:
         "On-line Q-learning, {wildcards.case} case, on the actual plant over the flight"
     input:
-        code=code("online.stage", "online.common", "cases", "online.{case}", "closed_loop", "flight",
-                  "levenberg_marquardt", "networks", "plant", "config"),
+        code=code("online.stage"),
         design=rules.offline_design.output.design,
         q_networks=rules.q_init.output.q_networks,
         optimum=rules.optimum.output.metrics,

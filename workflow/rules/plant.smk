@@ -6,7 +6,7 @@ rule plant_validation:
     message:
         "Plant validation: batched RK4 plant vs. solve_ivp reference over the envelope"
     input:
-        code=code("plant", "reference", "atmosphere", "config", "validation", "constants"),
+        code=code("validation"),
     output:
         metrics="results/plant/validation.json",
         figure="figures/plant_validation.png",

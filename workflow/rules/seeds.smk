@@ -93,7 +93,7 @@ rule seed_statistics:
         "Seed statistics: the results table over {params.seeds} seeds, with the 95% "
         "prediction interval of one run against the paper's values"
     input:
-        code=code("seeds", "sweeps", "tables", "cases"),
+        code=code("seeds"),
         metrics=[f"{seed_run_dir(s, c)}/metrics.json" for s, _, c in SEED_RUNS],
     output:
         runs=f"{SEEDS_DIR}/runs.csv",
@@ -118,7 +118,7 @@ rule figure_learning_curves:
     message:
         "Figure: learning curves of the three cases over {params.seeds} seeds"
     input:
-        code=PLOT_CODE + code("plots.learning", "plots.sweeps", "sweeps", "tables"),
+        code=code("plots.learning"),
         metrics=rules.seed_statistics.input.metrics,
     output:
         report("figures/learning_curves.png", caption="../report/learning_curves.rst",
@@ -140,7 +140,7 @@ rule claims:
         "Claims: the paper's qualitative statements (Sec. VI) measured on the histories of "
         "{params.seeds} seeds"
     input:
-        code=code("claims", "sweeps", "tables", "cases"),
+        code=code("claims"),
         metrics=rules.seed_statistics.input.metrics,
         verification=[f"{seed_run_dir(s, c)}/verification.csv" for s, _, c in SEED_RUNS],
     output:

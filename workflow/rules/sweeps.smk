@@ -105,7 +105,7 @@ rule sweep_figures:
         "Sweep figures: exit Mach against seed and model error; Figs. 4, 6, 8 with a band "
         "over seeds"
     input:
-        code=code("sweeps", "plots.sweeps", "plots.style", "tables"),
+        code=code("plots.sweeps"),
         metrics=rules.sweep_tables.input.metrics,
         verification=[f"{run_dir(s, f, c)}/verification.csv" for s, f, c in SWEEP_RUNS],
     output:
