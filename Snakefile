@@ -29,7 +29,6 @@ localrules:
 rule all:
     input:
         rules.plant_validation.output.metrics,
-        rules.plant_validation.output.figure,
         rules.optimum.output.metrics,
         rules.q_init.output.metrics,
         expand(rules.online.output.metrics, case=CASES),

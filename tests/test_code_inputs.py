@@ -64,9 +64,10 @@ def test_the_closure_follows_relative_and_nested_imports():
     assert "mhd_repro.plots" not in online
     # from .. import sweeps (plots/sweeps.py) is the module, not the package
     assert "mhd_repro.sweeps" in import_closure("plots.sweeps", SRC)
+    assert "mhd_repro.plots.plant" not in import_closure("validation", SRC)   # compute never plots
 
 
-@pytest.mark.parametrize("entry", ["online.stage", "plots.learning"])
+@pytest.mark.parametrize("entry", ["validation", "online.stage", "plots.learning"])
 def test_the_static_closure_is_what_python_loads(entry):
     script = ("import json, sys; import mhd_repro." + entry + "; print(json.dumps(sorted("
               "name for name, m in sys.modules.items() if name.split('.')[0] == 'mhd_repro' "

@@ -12,8 +12,10 @@ import pytest
 import yaml
 
 from mhd_repro import validation
+from mhd_repro.cli import main
 from mhd_repro.config import DEFAULT_CONFIG, load_config
 from mhd_repro.plant import Plant
+from mhd_repro.plots import plant as plant_figure
 
 CONFIG = load_config()
 
@@ -60,7 +62,7 @@ def _run_stage(config_path, tmp_path, monkeypatch) -> int:
     validation.add_arguments(parser)
     args = parser.parse_args(["--config", str(config_path),
                               "--json-out", str(tmp_path / "plant" / "validation.json"),
-                              "--figure", str(tmp_path / "figures" / "plant_validation.png")])
+                              "--figure-data", str(tmp_path / "plant" / "validation_figure.json")])
     return validation.run(args)
 
 
@@ -79,7 +81,7 @@ def test_stage_fails_when_the_integrator_is_too_coarse(tmp_path, monkeypatch):
 
 def test_stage_runs_on_a_tiny_grid(tmp_path, monkeypatch):
     json_out = tmp_path / "plant" / "validation.json"
-    figure = tmp_path / "figures" / "plant_validation.png"
+    figure_data = tmp_path / "plant" / "validation_figure.json"
     assert _run_stage(_tiny_config(tmp_path), tmp_path, monkeypatch) == 0
 
     metrics = json.loads(json_out.read_text())
@@ -103,6 +105,57 @@ def test_stage_runs_on_a_tiny_grid(tmp_path, monkeypatch):
         assert study["mean_step_m"][1] < study["mean_step_m"][0]
     assert metrics["wall_time_s"] > 0
 
+    # The stage saves its figure's data (standard JSON: NaN as null); the figure is drawn
+    # from it by its own command.
+    data = json.loads(figure_data.read_text(), parse_constant=pytest.fail)
+    assert data["convergence"] == metrics["convergence"]
+    assert data["tolerance"] == metrics["mach_tolerance"]
+    assert set(data["scatter"]) == set(Plant.KINDS)
+    _assert_the_figure_shows(figure_data)
+    figure = tmp_path / "figures" / "plant_validation.png"
+    assert main(["plot-plant", "--data", str(figure_data), "--out", str(figure)]) == 0
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     height, width = matplotlib.image.imread(figure).shape[:2]
     assert width > 1000 and height > 600
+
+
+def _assert_the_figure_shows(path):
+    """Each panel of the validation figure draws the saved numbers, point for point."""
+    data = plant_figure.read_figure_data(path)
+    fig = plant_figure.validation_figure(data)
+    axes = fig.axes
+    profiles = data["profiles"]
+    for ax, key in zip(axes[:4], ["profile_mach", "pressure", "electron_density",
+                                  "conductivity"]):
+        lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == len(profiles["x"])]
+        assert len(lines) == len(profiles["mach"])
+        for b, line in enumerate(lines):
+            np.testing.assert_array_equal(line.get_xdata(), profiles["x"])
+            np.testing.assert_array_equal(line.get_ydata(), profiles[key][b])
+    choked = np.isfinite(profiles["x_choke"])
+    chokes = [ln for ln in axes[0].get_lines() if ln.get_marker() == "x"]
+    np.testing.assert_array_equal(chokes[0].get_xdata(), profiles["x_choke"][choked])
+    curves = [ln for ln in axes[4].get_lines() if ln.get_marker() in ("o", "s")]
+    for line, study in zip(curves, data["convergence"]["cases"].values()):
+        np.testing.assert_array_equal(line.get_xdata(), study["mean_step_m"] * 1e3)
+        np.testing.assert_array_equal(line.get_ydata(), np.maximum(
+            study["exit_mach_error"], plant_figure.ERROR_FLOOR))
+    drawn = np.vstack([c.get_offsets() for c in axes[5].collections])
+    saved = np.vstack([np.column_stack([s["mean_current"], np.maximum(
+        s["error"], plant_figure.ERROR_FLOOR)]) for s in data["scatter"].values()])
+    assert len(drawn) == len(saved)
+    assert sorted(map(tuple, drawn)) == sorted(map(tuple, saved))
+    tolerance = [ln for ln in axes[5].get_lines() if set(ln.get_ydata()) == {data["tolerance"]}]
+    assert len(tolerance) == 1
+
+
+def test_figure_data_round_trips_exactly(tmp_path):
+    data = {"a": np.array([[1.0, np.nan], [0.1 + 0.2, -2.5e-300]]), "flags": np.array([True, False]),
+            "n": np.float64(3.0), "nested": {"list": [1e-17, 2.0]}, "name": "x"}
+    path = tmp_path / "data.json"
+    path.write_text(json.dumps(validation.plain(data), allow_nan=False))
+    back = plant_figure.read_figure_data(path)
+    np.testing.assert_array_equal(back["a"], data["a"])     # NaN where NaN, every bit else
+    assert back["flags"].dtype == bool and back["flags"].tolist() == [True, False]
+    assert back["n"] == 3.0 and back["name"] == "x"
+    np.testing.assert_array_equal(back["nested"]["list"], [1e-17, 2.0])

@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                       "learning curves of the three cases over the config's seeds"),
     "plot-sweeps": ("mhd_repro.plots.sweeps", "figures of a seed x model-error sweep"),
     "plot-online": ("mhd_repro.plots.online", "Figs. 4-9 of one on-line case, from its results"),
+    "plot-plant": ("mhd_repro.plots.plant", "the plant validation figure, from saved results"),
     "plot-offline": ("mhd_repro.plots.offline", "the off-line design figure, from saved results"),
     "tables": ("mhd_repro.tables", "Table I and the results table (CSV and Markdown)"),
 }

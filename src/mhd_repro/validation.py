@@ -5,7 +5,9 @@ plants) the stage measures how far the plant is from ``reference.reference_pass`
 Mach, cost J, choke position, choke flags), how well it keeps the conservation laws
 (mass flux and the total-enthalpy balance), the power budget at the spec's sanity anchor,
 the integrator's convergence order, and the speed of both integrators. It writes one JSON
-of plain numbers and the validation figure (``plots.plant``).
+of plain numbers and, beside it, the data of the validation figure (profiles, convergence,
+errors over the grid), which ``plots.plant`` draws in a rule of its own: compute never
+plots.
 
 The energy balance is checked through the cost integral, which the plant integrates with
 the same RK4 stages as the state: its integrand is
@@ -295,25 +297,41 @@ def validate(config: Config) -> tuple[dict, dict]:
                      "convergence": metrics["convergence"], "tolerance": tolerance}
 
 
+def plain(value):
+    """``value`` (the figure data: dicts of arrays and numbers) as JSON-ready Python: arrays
+    as (nested) lists, NaN as None (JSON has no NaN); ``plots.plant.read_figure_data``
+    reads it back, every float exactly."""
+    if isinstance(value, dict):
+        return {key: plain(v) for key, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.generic):
+        return plain(value.item())
+    if isinstance(value, float) and np.isnan(value):
+        return None
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mhd-repro validate`` (``--config`` is the CLI's common option)."""
     parser.add_argument("--json-out", default="results/plant/validation.json",
                         help="metrics JSON to write")
-    parser.add_argument("--figure", default="figures/plant_validation.png",
-                        help="validation figure to write")
+    parser.add_argument("--figure-data", default="results/plant/validation_figure.json",
+                        help="data of the validation figure to write (JSON; "
+                             "'mhd-repro plot-plant' draws it)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the stage; exit status 1 if the plant misses a tolerance or a choke flag."""
-    from .plots.plant import validation_figure   # plotting stays out of the import path
-
     start = time.perf_counter()
     config = load_config(args.config)
     metrics, figure_data = validate(config)
     metrics["wall_time_s"] = time.perf_counter() - start
-    for path in (args.json_out, args.figure):
+    for path in (args.json_out, args.figure_data):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json_out).write_text(json.dumps(metrics, indent=2) + "\n")
-    validation_figure(figure_data, args.figure)
-    log(f"wrote {args.json_out} and {args.figure} in {metrics['wall_time_s']:.1f} s")
+    Path(args.figure_data).write_text(json.dumps(plain(figure_data), allow_nan=False) + "\n")
+    log(f"wrote {args.json_out} and {args.figure_data} in {metrics['wall_time_s']:.1f} s")
     return 0 if metrics["within_tolerance"] and metrics["choke_disagreements"] == 0 else 1

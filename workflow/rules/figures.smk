@@ -12,7 +12,7 @@ CASE_OF_FIGURE = {name: case for figures in (Q_FIGURES, PROFILE_FIGURES)
 FIGURES = (
     [f"figures/{name}_q.png" for name in Q_FIGURES.values()]
     + [f"figures/{name}_profiles.png" for name in PROFILE_FIGURES.values()]
-    + ["figures/offline_design.png"]
+    + ["figures/offline_design.png", "figures/plant_validation.png"]
 )
 TABLES = expand("results/tables/{table}.{ext}", table=["table1_cost_weights", "results"],
                 ext=["csv", "md"])
@@ -20,10 +20,26 @@ TABLES = expand("results/tables/{table}.{ext}", table=["table1_cost_weights", "r
 
 # Cheap: a second or two each, on the submit host under a cluster profile.
 localrules:
+    figure_plant_validation,
     figure_q,
     figure_profiles,
     figure_offline_design,
     tables,
+
+
+rule figure_plant_validation:
+    message:
+        "Figure: plant validation (profiles, convergence order, error over the grid)"
+    input:
+        code=code("plots.plant"),
+        data=rules.plant_validation.output.figure_data,
+    output:
+        report("figures/plant_validation.png", caption="../report/plant_validation.rst",
+               category="Plant"),
+    log:
+        "logs/figures/plant_validation.log",
+    shell:
+        "python -m mhd_repro plot-plant --data {input.data} --out {output} > {log} 2>&1"
 
 
 rule figure_q:

@@ -1,5 +1,6 @@
 # Stage 1: the plant. The batched RK4 plant against the solve_ivp reference over the
-# flight envelope (spec: exit Mach within 1e-4).
+# flight envelope (spec: exit Mach within 1e-4). It saves its figure's data; the figure
+# itself is drawn by figure_plant_validation (figures.smk).
 
 
 rule plant_validation:
@@ -9,7 +10,7 @@ rule plant_validation:
         code=code("validation"),
     output:
         metrics="results/plant/validation.json",
-        figure="figures/plant_validation.png",
+        figure_data="results/plant/validation_figure.json",
     params:
         config_file=CONFIG_FILE,
         values=sections(*PLANT_SECTIONS, "validation"),
@@ -22,4 +23,4 @@ rule plant_validation:
         "benchmarks/plant/validation.tsv"
     shell:
         "NUMBA_NUM_THREADS={threads} python -m mhd_repro validate --config {params.config_file} "
-        "--json-out {output.metrics} --figure {output.figure} > {log} 2>&1"
+        "--json-out {output.metrics} --figure-data {output.figure_data} > {log} 2>&1"

@@ -1,7 +1,10 @@
-"""The plant validation figure: channel profiles, convergence order, error over the grid."""
+"""The plant validation figure: channel profiles, convergence order, error over the grid,
+drawn from the data the validation stage saved (``results/plant/validation_figure.json``)."""
 
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 
 import matplotlib
@@ -103,8 +106,31 @@ def _error_panel(ax, scatter: dict, tolerance: float) -> None:
     ax.grid(alpha=0.3, which="both")
 
 
-def validation_figure(data: dict, path: str | Path) -> None:
-    """Write the 2 x 3 validation figure.
+def _arrays(value):
+    """JSON's lists back as arrays (None as NaN; lists of bools stay bool)."""
+    if isinstance(value, dict):
+        return {key: _arrays(v) for key, v in value.items()}
+    if isinstance(value, list):
+        flat = np.asarray(value, dtype=object).ravel()
+        if flat.size and all(isinstance(v, bool) for v in flat):
+            return np.asarray(value, dtype=bool)
+        if all(v is None or isinstance(v, (int, float)) for v in flat):
+            return np.asarray(value, dtype=float)
+        return [_arrays(v) for v in value]
+    return value
+
+
+def read_figure_data(path: str | Path) -> dict:
+    """The figure data ``validation.plain`` wrote, with its arrays as numpy arrays."""
+    return _arrays(json.loads(Path(path).read_text()))
+
+
+FIGURE_RC = {"font.size": 9}
+"""The figure's matplotlib settings (its fonts are set as it is drawn)."""
+
+
+def validation_figure(data: dict) -> plt.Figure:
+    """The 2 x 3 validation figure (call inside ``plt.rc_context(FIGURE_RC)``).
 
     Parameters
     ----------
@@ -112,14 +138,34 @@ def validation_figure(data: dict, path: str | Path) -> None:
         ``profiles`` (``validation.profile_data``), ``convergence`` (the metrics'
         convergence entry), ``scatter`` (per plant kind: ``mean_current``, ``uniform``,
         ``error`` over the grid) and ``tolerance``.
-    path : str or Path
-        Output PNG.
     """
-    with plt.rc_context({"font.size": 9}):
-        fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
-        _profile_panels([axes[0, 0], axes[0, 1], axes[0, 2], axes[1, 0]], data["profiles"])
-        _convergence_panel(axes[1, 1], data["convergence"])
-        _error_panel(axes[1, 2], data["scatter"], data["tolerance"])
-        fig.tight_layout()
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
+    _profile_panels([axes[0, 0], axes[0, 1], axes[0, 2], axes[1, 0]], data["profiles"])
+    _convergence_panel(axes[1, 1], data["convergence"])
+    _error_panel(axes[1, 2], data["scatter"], data["tolerance"])
+    fig.tight_layout()
+    return fig
+
+
+
+def write_validation_figure(data: dict, path: str | Path) -> None:
+    """Draw ``validation_figure(data)`` and write it as a PNG to ``path``."""
+    with plt.rc_context(FIGURE_RC):
+        fig = validation_figure(data)
         fig.savefig(path, dpi=120)
         plt.close(fig)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mhd-repro plot-plant``."""
+    parser.add_argument("--data", type=Path, default=Path("results/plant/validation_figure.json"),
+                        metavar="JSON", help="the validation stage's figure data")
+    parser.add_argument("--out", type=Path, default=Path("figures/plant_validation.png"),
+                        metavar="PNG")
+
+
+def run(args) -> int:
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_validation_figure(read_figure_data(args.data), args.out)
+    print(f"plot-plant: wrote {args.out}")
+    return 0
