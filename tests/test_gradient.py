@@ -6,7 +6,8 @@ import pytest
 from mhd_repro.config import load_config
 from mhd_repro.gradient import CostGradientKernel, cost_gradient, rhs_vjp
 from mhd_repro.optimum import optimise_pass
-from mhd_repro.plant import Plant, _rk4, mach_number, rhs
+from mhd_repro.kernels import rhs, rk4
+from mhd_repro.plant import Plant, mach_number
 
 EPSILON = 0.1
 """A/m^2, central-difference step on the adaptive plant. J of the adaptive scheme jumps
@@ -97,7 +98,7 @@ def test_adjoint_is_the_exact_derivative_of_the_frozen_step_scheme(nominal, conf
         y = (*inlet[0], 0.0)
         for hs, g in zip(h, group):
             k1 = rhs(y[0], y[1], y[2], y[3], profile[g], beta, c)
-            y = _rk4(*y, k1, profile[g], beta, c, hs)
+            y = rk4(*y, k1, profile[g], beta, c, hs)
         mach = mach_number(np.array(y[:4]), nominal.gamma)
         return y[4] + cost.p1 * (mach - cost.exit_mach_target) ** 2
 

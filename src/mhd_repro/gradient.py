@@ -1,12 +1,12 @@
 """Exact gradient of a pass's cost J (Eq. 3) with respect to its beam currents.
 
 Method: a discrete adjoint of the plant's own RK4 scheme with the step sequence frozen.
-The forward sweep repeats ``plant._propagate`` step for step (same ``_group_step``,
-``_rk4``, ``_flowing`` and bisection, so it returns the plant's J to the last bit) and
+The forward sweep repeats ``kernels.integrate_pass`` step for step (same ``group_step``,
+``rk4``, ``flowing`` and bisection, so it returns the plant's J to the last bit) and
 records the state at the start of every step, the step length h and the group. The
 backward sweep carries the adjoint lambda = dJ/dy from the exit to the inlet through the
 four RK4 stages of each step (stages recomputed from the recorded start state), using a
-hand-written vector-Jacobian product of ``plant.rhs``; every stage's dependence on the
+hand-written vector-Jacobian product of ``kernels.rhs``; every stage's dependence on the
 group's current j_b accumulates into dJ/dj_b of that group. Cost: one forward pass plus
 about three passes' worth of arithmetic, for all 100 components at once.
 
@@ -26,7 +26,7 @@ Choking: where M reaches M_choke the pass ends inside a step of length h_c found
 bisection, x_choke = x_start + h_c, and J = J_int + p1 (M_choke - M_e)^2 + r2 (L -
 x_choke)/L. h_c depends on the currents through M^2(y(h_c)) = M_choke^2 (implicit
 function theorem), which the backward sweep adds to the adjoint of the last step, with
-d y / d h_c from a complex step of ``plant._rk4``. The choked branch's gradient is then
+d y / d h_c from a complex step of ``kernels.rk4``. The choked branch's gradient is then
 exact too, so the optimiser sees a finite cost and a meaningful slope on the cliff.
 """
 
@@ -37,26 +37,27 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .plant import (_B2, _GAMMA, _ION, _K, _LG, _Q1, _QB, _R1AG2, _SIGMA, _FAST, Plant,
-                    _choke_step, _flowing, _group_step, _rk4, rhs)
+from .kernels import (B2, FASTMATH, GAMMA, ION, K, LG, Q1, QB, R1AG2, SIGMA, choke_step,
+                      flowing, group_step, rhs, rk4)
+from .plant import Plant
 
 MAX_STEPS = 60_000
 """Steps recorded per pass; the plant takes ~1,000-6,000 (more only near choking)."""
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def rhs_vjp(rho, v, P, n, j, beta, c, a_rho, a_v, a_P, a_n, a_J):
-    """Vector-Jacobian product of ``plant.rhs``: seeds a (adjoints of drho, dv, dP, dn_e,
+    """Vector-Jacobian product of ``kernels.rhs``: seeds a (adjoints of drho, dv, dP, dn_e,
     dJ) to (a . d rhs / d rho, ... / d v, ... / d P, ... / d n_e, ... / d j_b).
 
-    Reverse mode, line by line through ``plant.rhs`` (checked against a complex step of
-    ``plant.rhs`` itself in the tests).
+    Reverse mode, line by line through ``kernels.rhs`` (checked against a complex step of
+    ``kernels.rhs`` itself in the tests).
     """
-    g = c[_GAMMA]
-    k = c[_K]
-    b2 = c[_B2]
-    sigma = c[_SIGMA] * n / rho
-    q_beam = c[_QB] * j
+    g = c[GAMMA]
+    k = c[K]
+    b2 = c[B2]
+    sigma = c[SIGMA] * n / rho
+    q_beam = c[QB] * j
     lorentz = -sigma * v * b2 * (1.0 - k)
     p_el = k * (1.0 - k) * sigma * v * v * b2
     mach2 = rho * v * v / (g * P)
@@ -70,15 +71,15 @@ def rhs_vjp(rho, v, P, n, j, beta, c, a_rho, a_v, a_P, a_n, a_J):
     b_v = 0.0
     b_P = 0.0
     b_n = 0.0
-    b_j = 2.0 * c[_R1AG2] * j * a_J
+    b_j = 2.0 * c[R1AG2] * j * a_J
     # dJ = q1 net / (rho v) + r1 a_g^2 j^2
-    b_net = a_J * c[_Q1] / (rho * v)
-    b_rho -= a_J * c[_Q1] * net / (rho * rho * v)
-    b_v -= a_J * c[_Q1] * net / (rho * v * v)
+    b_net = a_J * c[Q1] / (rho * v)
+    b_rho -= a_J * c[Q1] * net / (rho * rho * v)
+    b_v -= a_J * c[Q1] * net / (rho * v * v)
     # dn = (q_beam ion - beta n^2) / v - n dlnv
-    b_qb = a_n * c[_ION] / v
+    b_qb = a_n * c[ION] / v
     b_n += a_n * (-2.0 * beta * n / v - dlnv)
-    b_v -= a_n * (q_beam * c[_ION] - beta * n * n) / (v * v)
+    b_v -= a_n * (q_beam * c[ION] - beta * n * n) / (v * v)
     b_dlnv = -a_n * n
     # dP = lorentz - rho v dv
     b_lor = a_P
@@ -110,13 +111,13 @@ def rhs_vjp(rho, v, P, n, j, beta, c, a_rho, a_v, a_P, a_n, a_J):
     b_sigma = b_pel * k * (1.0 - k) * b2 * v * v - b_lor * (1.0 - k) * b2 * v
     b_v += b_pel * 2.0 * p_el / v + b_lor * lorentz / v
     # sigma = c n / rho ; q_beam = c j
-    b_n += b_sigma * c[_SIGMA] / rho
+    b_n += b_sigma * c[SIGMA] / rho
     b_rho -= b_sigma * sigma / rho
-    b_j += b_qb * c[_QB]
+    b_j += b_qb * c[QB]
     return b_rho, b_v, b_P, b_n, b_j
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _rk4_vjp(y, j, beta, c, h, lam):
     """Adjoint of one frozen-h RK4 step: lam = dJ/dy(end) -> (dJ/dy(start), dJ/dj_b)."""
     k1 = rhs(y[0], y[1], y[2], y[3], j, beta, c)
@@ -148,9 +149,9 @@ def _rk4_vjp(y, j, beta, c, h, lam):
     return lam_start, g1[4] + g2[4] + g3[4] + g4[4]
 
 
-@numba.njit(cache=True, fastmath=_FAST, nogil=True)
+@numba.njit(cache=True, fastmath=FASTMATH, nogil=True)
 def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
-    """Cost, exit Mach and dJ/dj_b of one pass; the forward loop is ``plant._propagate``'s.
+    """Cost, exit Mach and dJ/dj_b of one pass; the forward loop is ``kernels.integrate_pass``'s.
 
     cost_par = [p1, M_e, r2, L]; ys (MAX, 5), hs (MAX,), gs (MAX,) are the step record;
     out receives [J, exit Mach, choked, x_choke, steps] (steps = -1: record overflow).
@@ -164,21 +165,21 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
     for g in range(groups):
         j = currents[g]
         x = 0.0
-        length = c[_LG]
+        length = c[LG]
         while x < length:
             if n_steps == capacity:
                 out[4] = -1.0
                 return
             k1 = rhs(y[0], y[1], y[2], y[3], j, beta, c)
-            h = _group_step(y, k1, j, beta, c, length - x)
-            y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, h)
+            h = group_step(y, k1, j, beta, c, length - x)
+            y_new = rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, h)
             for i in range(5):
                 ys[n_steps, i] = y[i]
             gs[n_steps] = g
             hs[n_steps] = h
             n_steps += 1
-            if not _flowing(y_new, c):
-                lo, y_new = _choke_step(y, k1, j, beta, c, h)
+            if not flowing(y_new, c):
+                lo, y_new = choke_step(y, k1, j, beta, c, h)
                 hs[n_steps - 1] = lo       # the last step is the partial one to the choke
                 choked = True
                 x_choke = g * length + x + lo
@@ -189,7 +190,7 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
         if choked:
             break
     p1, mach_target, r2, channel = cost_par[0], cost_par[1], cost_par[2], cost_par[3]
-    mach2 = y[0] * y[1] * y[1] / (c[_GAMMA] * y[2])
+    mach2 = y[0] * y[1] * y[1] / (c[GAMMA] * y[2])
     mach = np.sqrt(mach2)
     cost = y[4] + p1 * (mach - mach_target) ** 2
     if choked:
@@ -213,7 +214,7 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
             # dJ/dtheta = (lam - sc grad M^2)^T dPhi/dtheta with
             # sc = (lam^T dPhi/dh - r2 / L) / (grad M^2 . dPhi/dh)
             k1 = rhs(y_s[0], y_s[1], y_s[2], y_s[3], j, beta, c)
-            dy = _rk4(y_s[0], y_s[1], y_s[2], y_s[3], y_s[4], k1, j, beta, c,
+            dy = rk4(y_s[0], y_s[1], y_s[2], y_s[3], y_s[4], k1, j, beta, c,
                       complex(h, 1e-30))
             dphi = (dy[0].imag * 1e30, dy[1].imag * 1e30, dy[2].imag * 1e30,
                     dy[3].imag * 1e30, dy[4].imag * 1e30)

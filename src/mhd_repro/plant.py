@@ -19,181 +19,19 @@ right: ``reference.py`` integrates the same equations with ``solve_ivp`` (LSODA,
 envelope, and the tests pin the spec's reference table and the convergence order.
 
 Everything is batched: one call integrates many passes (flight conditions x current
-profiles) in parallel with numba.
+profiles) in parallel with numba. The numba kernels (``rhs``, the RK4 step, the step
+control, the batched loop) live in ``kernels.py``; this module is the plant's Python face.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from . import kernels
 from .atmosphere import inlet_state
 from .config import Config
-from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
-
-# No fast-math: with it (even without 'nnan'/'ninf') a kernel compiled in the running
-# process and the same kernel loaded from numba's cache gave results differing in the last
-# bits, so a fresh clone's first run differed from its second and training amplified that
-# into a different design. Exact IEEE arithmetic costs ~10% of throughput.
-_FAST = False
-
-# Layout of the constants vector the kernels read.
-(_GAMMA, _SIGMA, _B2, _K, _QB, _ION, _Q1, _R1AG2, _MC2, _RELAX, _TRANS, _NEAR, _HMAX, _CHOKE,
- _HMIN, _TOL, _LG) = range(17)
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def rhs(rho, v, P, n, j, beta, c):
-    """dw/dx and the cost integrand for one pass; returns (drho, dv, dP, dn_e, dJ)."""
-    g = c[_GAMMA]
-    k = c[_K]
-    sigma = c[_SIGMA] * n / rho                     # e n_e muN / N, N = rho / m_air
-    q_beam = c[_QB] * j                             # Q_b = j_b eps_b / Z
-    lorentz = -sigma * v * c[_B2] * (1.0 - k)       # S_F
-    p_el = k * (1.0 - k) * sigma * v * v * c[_B2]   # P_el
-    mach2 = rho * v * v / (g * P)
-    dv = ((g - 1.0) / g * (q_beam - p_el) - v * lorentz) / (P * (1.0 - mach2))
-    dlnv = dv / v
-    drho = -rho * dlnv
-    dP = lorentz - rho * v * dv
-    dn = (q_beam * c[_ION] - beta * n * n) / v - n * dlnv
-    dJ = c[_Q1] * (q_beam - p_el) / (rho * v) + c[_R1AG2] * j * j   # Eq. 3 integrand
-    return drho, dv, dP, dn, dJ
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _rk4(y0, y1, y2, y3, y4, k1, j, beta, c, h):
-    a = rhs(y0 + 0.5 * h * k1[0], y1 + 0.5 * h * k1[1], y2 + 0.5 * h * k1[2],
-            y3 + 0.5 * h * k1[3], j, beta, c)
-    b = rhs(y0 + 0.5 * h * a[0], y1 + 0.5 * h * a[1], y2 + 0.5 * h * a[2],
-            y3 + 0.5 * h * a[3], j, beta, c)
-    d = rhs(y0 + h * b[0], y1 + h * b[1], y2 + h * b[2], y3 + h * b[3], j, beta, c)
-    s = h / 6.0
-    return (y0 + s * (k1[0] + 2.0 * a[0] + 2.0 * b[0] + d[0]),
-            y1 + s * (k1[1] + 2.0 * a[1] + 2.0 * b[1] + d[1]),
-            y2 + s * (k1[2] + 2.0 * a[2] + 2.0 * b[2] + d[2]),
-            y3 + s * (k1[3] + 2.0 * a[3] + 2.0 * b[3] + d[3]),
-            y4 + s * (k1[4] + 2.0 * a[4] + 2.0 * b[4] + d[4]))
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _flowing(y, c):
-    """True while the step result is finite and above the choking Mach number."""
-    if not (math.isfinite(y[0]) and math.isfinite(y[1]) and math.isfinite(y[2])
-            and math.isfinite(y[3]) and y[0] > 0.0 and y[2] > 0.0):
-        return False
-    return y[0] * y[1] * y[1] / (c[_GAMMA] * y[2]) >= c[_MC2]
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _step_size(y, k1, j, beta, c):
-    n_eq = math.sqrt(c[_QB] * j * c[_ION] / beta)
-    lam = 2.0 * beta * max(y[3], n_eq) / y[1]
-    # On the slow manifold (n_e within a few per cent of n_eq) RK4 only needs stability
-    # and the slow drift; inside the transient that opens a group it must resolve it.
-    fraction = c[_RELAX] if abs(y[3] - n_eq) < c[_NEAR] * n_eq else c[_TRANS]
-    h = c[_HMAX]
-    if lam * h > fraction:
-        h = fraction / lam
-    mach2 = y[0] * y[1] * y[1] / (c[_GAMMA] * y[2])
-    dmach2 = mach2 * (2.0 * k1[1] / y[1] + k1[0] / y[0] - k1[2] / y[2])
-    if dmach2 < 0.0:
-        h_choke = max(c[_CHOKE] * (mach2 - c[_MC2]) / -dmach2, c[_HMIN])
-        h = min(h, h_choke)
-    return h
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _group_step(y, k1, j, beta, c, remaining):
-    """The step inside a group: never past its end, and leaving no sliver before it (a
-    step that would stop within a quarter step of the boundary goes to the boundary)."""
-    h = _step_size(y, k1, j, beta, c)
-    if h >= remaining or remaining - h < 0.25 * h:
-        return remaining
-    return h
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _choke_step(y, k1, j, beta, c, h):
-    """The step of length h from y crossed M_choke: bisect its length to the crossing.
-
-    Returns (length, state there); the state is y itself if even the shortest trial chokes.
-    """
-    lo, hi = 0.0, h
-    y_new = y
-    while hi - lo > c[_TOL]:
-        mid = 0.5 * (lo + hi)
-        trial = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, mid)
-        if _flowing(trial, c):
-            lo = mid
-            y_new = trial
-        else:
-            hi = mid
-    return lo, y_new
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
-    """Integrate pass b from w0[b] over the groups of currents[b] (see ``_propagate``)."""
-    groups = currents.shape[1]
-    y = (w0[b, 0], w0[b, 1], w0[b, 2], w0[b, 3], 0.0)
-    for i in range(5):
-        states[b, 0, i] = y[i]
-    choked[b] = False
-    n_steps = 0
-    for g in range(groups):
-        j = currents[b, g]
-        x = 0.0
-        length = c[_LG]
-        while x < length:
-            k1 = rhs(y[0], y[1], y[2], y[3], j, beta[b], c)
-            h = _group_step(y, k1, j, beta[b], c, length - x)
-            y_new = _rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta[b], c, h)
-            n_steps += 1
-            if not _flowing(y_new, c):
-                lo, y_new = _choke_step(y, k1, j, beta[b], c, h)
-                choked[b] = True
-                x_choke[b] = g * length + x + lo
-                for i in range(5):
-                    choke_state[b, i] = y_new[i]
-                break
-            y = y_new
-            x = length if h == length - x else x + h
-        if choked[b]:
-            for gg in range(g + 1, groups + 1):
-                for i in range(5):
-                    states[b, gg, i] = np.nan
-            break
-        for i in range(5):
-            states[b, g + 1, i] = y[i]
-    steps[b] = n_steps
-
-
-@numba.njit(parallel=True, cache=True, fastmath=_FAST)
-def _propagate(w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
-    """Integrate each pass b from w0[b] over the groups of currents[b], in parallel.
-
-    states (batch, groups + 1, 5) receives [rho, v, P, n_e, J] at every group boundary
-    (NaN past a choke); choke_state (batch, 5) the state where M reached M_choke.
-    """
-    for b in numba.prange(currents.shape[0]):
-        _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps)
-
-
-@numba.njit(cache=True, fastmath=_FAST)
-def _propagate_serial(w0, currents, beta, c, states, choked, x_choke, choke_state, steps):
-    """``_propagate`` on the calling thread: a small batch (the on-line phase flies one
-    pass per time step) would wait longer for sleeping worker threads (~8 ms on a loaded
-    machine) than it takes to integrate (~0.2 ms)."""
-    for b in range(currents.shape[0]):
-        _integrate_pass(b, w0, currents, beta, c, states, choked, x_choke, choke_state, steps)
-
-
-SERIAL_BATCH = 32
-"""Batches smaller than this run on the calling thread."""
 
 
 def total_enthalpy(w: np.ndarray, gamma: float) -> np.ndarray:
@@ -278,30 +116,13 @@ class Plant:
             raise ValueError(f"unknown plant '{kind}': choose one of {', '.join(self.KINDS)}")
         self.config = config
         self.kind = kind
-        ch, pl, it = config.channel, config.plasma, config.integrator
+        ch, pl = config.channel, config.plasma
         self.beta = pl.recombination * (config.actual_plant.recombination_factor
                                         if kind == "actual" else 1.0)
         self.gamma = config.gas.gamma
         self.group_length = ch.length / ch.groups
-        c = np.zeros(17)
-        c[_GAMMA] = config.gas.gamma
-        c[_SIGMA] = ELEMENTARY_CHARGE * pl.mobility_density * AIR_MOLECULE_MASS
-        c[_B2] = ch.magnetic_field ** 2
-        c[_K] = ch.load_factor
-        c[_QB] = pl.beam_energy / ch.beam_path
-        c[_ION] = 1.0 / (ELEMENTARY_CHARGE * pl.ion_pair_energy)
-        c[_Q1] = config.cost.q1
-        c[_R1AG2] = config.cost.r1 * ch.group_beam_area ** 2
-        c[_MC2] = config.limits.choke_mach ** 2
-        c[_RELAX] = it.relaxation_fraction
-        c[_TRANS] = it.transient_fraction
-        c[_NEAR] = it.equilibrium_band
-        c[_HMAX] = it.max_step
-        c[_CHOKE] = it.choke_fraction
-        c[_HMIN] = it.choke_min_step
-        c[_TOL] = it.choke_tolerance
-        c[_LG] = self.group_length
-        self.constants = c
+        self.constants = kernels.pack_constants(config)
+        """The kernels' constants vector (``kernels.pack_constants``)."""
 
     # -- building blocks -------------------------------------------------------------
     def inlet(self, altitude_km, mach) -> np.ndarray:
@@ -339,7 +160,8 @@ class Plant:
         x_choke = np.full(batch, np.nan)
         choke_state = np.full((batch, 5), np.nan)
         steps = np.zeros(batch, np.int64)
-        kernel = _propagate_serial if batch < SERIAL_BATCH else _propagate
+        kernel = (kernels.propagate_serial if batch < kernels.SERIAL_BATCH
+                  else kernels.propagate)
         kernel(state, currents, np.full(batch, self.beta), self.constants,
                states, choked, x_choke, choke_state, steps)
         return Segment(states[..., :4], states[..., 4], choked, x_choke,

@@ -1,6 +1,6 @@
 """Reference integration with ``scipy.integrate.solve_ivp``: the yardstick of the plant.
 
-Same equations as ``plant.rhs`` (one source of physics), integrated by LSODA at
+Same equations as ``kernels.rhs`` (one source of physics), integrated by LSODA at
 rtol 1e-10 and restarted at every group boundary, where the current jumps. A terminal
 event stops the pass where M reaches M_choke. Slow (about a second per pass); used by
 the validation stage, the benchmark and the tests, never in learning.
@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .plant import Plant, PassResult, mach_number, rhs
+from .kernels import rhs
+from .plant import Plant, PassResult, mach_number
 
 RTOL = 1e-10
 ATOL = np.array([1e-16, 1e-10, 1e-10, 1e0, 1e-14])
