@@ -18,6 +18,7 @@ import numba
 import numpy as np
 
 from .config import Config, load_config
+from .networks import gaussian_basis
 from .plant import Plant
 from .reference import reference_pass
 
@@ -30,22 +31,19 @@ GOAL_LATENCY_MS = 2.0
 GOAL_PASSES_PER_S = 20_000.0
 GOAL_BATCH = 10_000
 
-BUMP_CENTRES = (0.0, 6.0, 12.0, 18.0, 24.0)
-"""Group index of each Gaussian bump within a section (spec section 4)."""
-BUMP_WIDTH = 6.0
 BUMP_HEIGHTS = (1.0, 40.0)
 """A/m^2: log-uniform bump heights; overlapping bumps add up ~1.8x, so the currents span
 about 2-70 A/m^2, the span of the designed controllers over the envelope (spec section 4)."""
 
 
 def smooth_currents(rng: np.random.Generator, n: int, config: Config) -> np.ndarray:
-    """(n, groups) currents, A/m^2: per section sum_j alpha_j exp(-((k - c_j)/6)^2)."""
+    """(n, groups) currents, A/m^2: per section sum_j alpha_j phi_j(k), the controllers'
+    Gaussian basis (``networks.gaussian_basis``, spec section 4)."""
     per = config.groups_per_section
     sections = config.channel.sensors - 1
-    k = np.arange(per)[:, None]
-    phi = np.exp(-((k - np.array(BUMP_CENTRES)[None, :]) / BUMP_WIDTH) ** 2)   # (per, 5)
+    phi = gaussian_basis(per).numpy()                                 # (per, 5)
     low, high = np.log(BUMP_HEIGHTS[0]), np.log(BUMP_HEIGHTS[1])
-    alpha = np.exp(rng.uniform(low, high, size=(n, sections, len(BUMP_CENTRES))))
+    alpha = np.exp(rng.uniform(low, high, size=(n, sections, phi.shape[1])))
     return np.einsum("nsj,kj->nsk", alpha, phi).reshape(n, sections * per)
 
 

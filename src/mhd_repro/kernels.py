@@ -30,15 +30,38 @@ FASTMATH = False
  HMIN, TOL, LG) = range(17)
 
 
+# The plasma's closures, one home each: the kernels and the validation stage call these
+# (numba compiles them for scalars and for numpy arrays alike, with the same operations in
+# the same order).
+@numba.njit(cache=True, fastmath=FASTMATH)
+def conductivity(rho, n, c):
+    """sigma = e n_e muN / N with N = rho / m_air, S/m."""
+    return c[SIGMA] * n / rho
+
+
+@numba.njit(cache=True, fastmath=FASTMATH)
+def electrical_power(sigma, v, c):
+    """P_el = k (1 - k) sigma v^2 B^2, W/m^3, the power the load extracts."""
+    k = c[K]
+    return k * (1.0 - k) * sigma * v * v * c[B2]
+
+
+@numba.njit(cache=True, fastmath=FASTMATH)
+def equilibrium_density(j, beta, c):
+    """n_eq = sqrt(j_b eps_b / (Z e Y beta)), 1/m^3: where ionization by a current j_b
+    (A/m^2) balances recombination beta (m^3/s)."""
+    return math.sqrt(c[QB] * j * c[ION] / beta)
+
+
 @numba.njit(cache=True, fastmath=FASTMATH)
 def rhs(rho, v, P, n, j, beta, c):
     """dw/dx and the cost integrand for one pass; returns (drho, dv, dP, dn_e, dJ)."""
     g = c[GAMMA]
     k = c[K]
-    sigma = c[SIGMA] * n / rho                     # e n_e muN / N, N = rho / m_air
+    sigma = conductivity(rho, n, c)
     q_beam = c[QB] * j                             # Q_b = j_b eps_b / Z
     lorentz = -sigma * v * c[B2] * (1.0 - k)       # S_F
-    p_el = k * (1.0 - k) * sigma * v * v * c[B2]   # P_el
+    p_el = electrical_power(sigma, v, c)
     mach2 = rho * v * v / (g * P)
     dv = ((g - 1.0) / g * (q_beam - p_el) - v * lorentz) / (P * (1.0 - mach2))
     dlnv = dv / v
@@ -77,7 +100,7 @@ def flowing(y, c):
 
 @numba.njit(cache=True, fastmath=FASTMATH)
 def step_size(y, k1, j, beta, c):
-    n_eq = math.sqrt(c[QB] * j * c[ION] / beta)
+    n_eq = equilibrium_density(j, beta, c)
     lam = 2.0 * beta * max(y[3], n_eq) / y[1]
     # On the slow manifold (n_e within a few per cent of n_eq) RK4 only needs stability
     # and the slow drift; inside the transient that opens a group it must resolve it.

@@ -39,7 +39,7 @@ from .fitting import minimise, split
 from .flight import report_index, verification_points
 from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
                        state_features, tensor as t)
-from .plant import Plant, mach_number
+from .plant import Plant, exit_mach_cost, mach_number
 
 
 TRUST_WEIGHT = 100.0
@@ -65,10 +65,12 @@ def uniform_log_alpha(groups: int = 25) -> np.ndarray:
     return np.log(np.clip(alpha, 1e-3, None))
 
 
-def best_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray,
-                         scan: tuple[float, float, int], grid: tuple[int, int],
-                         envelope: dict) -> np.ndarray:
-    """(n,) the uniform current, A/m^2, of least cost J at each flight condition.
+def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray,
+                                 scan: tuple[float, float, int], grid: tuple[int, int],
+                                 envelope: dict) -> np.ndarray:
+    """(n,) the uniform current, A/m^2, of least cost J at each flight condition (the
+    design's baseline; ``optimum.best_of_uniform_scan`` is the optimiser's unrefined,
+    per-pass scan).
 
     A log-spaced scan refined by a parabola through the best three points (in log j), run
     on a ``grid`` (altitudes x Machs) over the envelope and interpolated bilinearly in
@@ -92,10 +94,15 @@ def best_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray
     return np.exp(interpolate(np.column_stack([altitude_km, mach])))
 
 
+best_uniform_current = interpolated_uniform_current
+"""The old name (tests/test_offline.py still uses it)."""
+
+
 def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
-    """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4)."""
+    """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4), differentiable (torch;
+    Mach number as ``plant.mach_number``, exit term ``plant.exit_mach_cost``)."""
     mach = w[:, 1] / torch.sqrt(config.gas.gamma * w[:, 2] / w[:, 0])
-    return config.cost.p1 * (mach - config.cost.exit_mach_target) ** 2
+    return exit_mach_cost(mach, config.cost)
 
 
 def section_integral(plant: Plant, index: int, w_next: np.ndarray, utility: np.ndarray
@@ -210,8 +217,9 @@ def run_design(config: Config) -> Design:
 
     altitude, mach = sample_inlets(config, rng, n)
     inlet = plant.inlet(altitude, mach)
-    base = np.log(best_uniform_current(plant, altitude, mach, settings["baseline_currents"],
-                                       settings["baseline_grid"], config.raw["envelope"]))
+    base = np.log(interpolated_uniform_current(plant, altitude, mach,
+                                               settings["baseline_currents"],
+                                               settings["baseline_grid"], config.raw["envelope"]))
     baseline = np.broadcast_to(base[:, None, None] + uniform_log_alpha(per)[None, None, :],
                                (n, sections, len(uniform_log_alpha(per)))).copy()
     log(f"offline: baseline uniform currents {np.exp(base).min():.1f}-{np.exp(base).max():.1f} A/m^2")

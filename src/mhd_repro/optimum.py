@@ -97,14 +97,21 @@ class OptimumResult:
     """J of the start profile."""
 
 
-def best_uniform_current(plant: Plant, inlet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Best uniform j_b (A/m^2) and its cost for each inlet state (batch, 4) by a scan."""
+def best_of_uniform_scan(plant: Plant, inlet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The best uniform j_b (A/m^2) of a log-spaced scan over the allowed range, and its
+    cost, for each inlet state (batch, 4): a scan point, not refined (the optimiser's
+    start). ``offline.interpolated_uniform_current`` is the design's refined, interpolated
+    counterpart."""
     lim = plant.config.limits
     grid = np.unique(np.concatenate([[lim.current_min], np.geomspace(
         max(lim.current_min, 0.1), lim.current_max, UNIFORM_SCAN)]))
     cost = plant.uniform_costs(inlet, grid)
     best = np.argmin(cost, axis=1)
     return grid[best], cost[np.arange(len(cost)), best]
+
+
+best_uniform_current = best_of_uniform_scan
+"""The old name (tests/test_optimum.py still uses it)."""
 
 
 def optimise_pass(plant: Plant, inlet: np.ndarray, x0: np.ndarray | None = None,
@@ -127,7 +134,7 @@ def optimise_pass(plant: Plant, inlet: np.ndarray, x0: np.ndarray | None = None,
     kernel = kernel or CostGradientKernel(plant)
     start_current = np.nan
     if x0 is None:
-        best, _ = best_uniform_current(plant, inlet)
+        best, _ = best_of_uniform_scan(plant, inlet)
         start_current = float(best[0])
         x0 = np.full(groups, start_current)
     x0 = plant.clip_currents(x0)
@@ -208,7 +215,7 @@ def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.D
     inlets = {kind: plants[kind].inlet(points[:, 0], points[:, 1]) for kind in Plant.KINDS}
     # The scan is a batched (parallel) plant call; the optimisations then run in threads,
     # each with its own buffers, because the adjoint kernel releases the GIL.
-    starts = {kind: best_uniform_current(plants[kind], inlets[kind])[0] for kind in Plant.KINDS}
+    starts = {kind: best_of_uniform_scan(plants[kind], inlets[kind])[0] for kind in Plant.KINDS}
 
     groups = config.channel.groups
     restarts = {job: starts[job[0]][job[1]] * np.exp(RESTART_SPREAD * rng.standard_normal(groups))

@@ -44,6 +44,33 @@ def mach_number(w: np.ndarray, gamma: float) -> np.ndarray:
     return w[..., 1] / np.sqrt(gamma * w[..., 2] / w[..., 0])
 
 
+def exit_mach_cost(mach, cost):
+    """p1 (M - M_e)^2: the exit-Mach term of Eq. 3 (``cost`` the config's cost section).
+
+    One formula for numpy arrays (``Plant.exit_cost``) and torch tensors (the design's
+    V*(5), ``offline.exit_cost_torch``): the same operations in the same order.
+    """
+    return cost.p1 * (mach - cost.exit_mach_target) ** 2
+
+
+def split_section_utilities(boundary_cost: np.ndarray, end_cost_integral: np.ndarray,
+                            exit_cost: np.ndarray, x_end: np.ndarray, channel) -> np.ndarray:
+    """(batch, sections) U_i of whole passes from the cost integral at the sensors.
+
+    boundary_cost (batch, sensors) is the running integral of Eq. 3's integrand at each
+    sensor (NaN past a choke), end_cost_integral (batch,) and x_end (batch,) m where the
+    pass ends (the exit, or the choke), exit_cost (batch,) its exit terms. Each section
+    takes its difference of the integral; the section where the pass ends takes its
+    partial integral and the exit terms; sections past a choke stay NaN.
+    """
+    utility = np.diff(boundary_cost, axis=1)
+    sections = channel.sensors - 1
+    last = np.minimum((x_end / (channel.length / sections)).astype(int), sections - 1)
+    rows = np.arange(len(last))
+    utility[rows, last] = end_cost_integral - boundary_cost[rows, last] + exit_cost
+    return utility
+
+
 @dataclass(frozen=True)
 class Segment:
     """Result of integrating a batch over consecutive groups (the kernel's raw output)."""
@@ -173,7 +200,7 @@ class Plant:
         penalty = np.where(np.isnan(x_choke), 0.0,
                            cost.r2 * (self.config.channel.length - x_choke)
                            / self.config.channel.length)
-        return cost.p1 * (exit_mach - cost.exit_mach_target) ** 2 + penalty
+        return exit_mach_cost(exit_mach, cost) + penalty
 
     @staticmethod
     def _check_groups(currents, groups: int) -> None:
@@ -225,14 +252,9 @@ class Plant:
         exit_mach = mach_number(seg.end_state, self.gamma)
         exit_cost = self.exit_cost(exit_mach, seg.x_choke)
         cost = seg.end_cost_integral + exit_cost
-        boundary_cost = seg.cost_integral[:, ::per]
-        utility = np.diff(boundary_cost, axis=1)
-        # The section where the pass ends takes its partial integral and the exit terms.
         x_end = np.where(seg.choked, seg.x_choke, ch.length)
-        last = np.minimum((x_end / (ch.length / (ch.sensors - 1))).astype(int), ch.sensors - 2)
-        rows = np.arange(len(last))
-        start = boundary_cost[rows, last]
-        utility[rows, last] = seg.end_cost_integral - start + exit_cost
+        utility = split_section_utilities(seg.cost_integral[:, ::per], seg.end_cost_integral,
+                                          exit_cost, x_end, ch)
         return PassResult(
             exit_mach=exit_mach, cost=cost, choked=seg.choked, x_choke=seg.x_choke,
             sensor_states=sensor_states,

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .kernels import rhs
-from .plant import Plant, PassResult, mach_number
+from .plant import Plant, PassResult, mach_number, split_section_utilities
 
 RTOL = 1e-10
 ATOL = np.array([1e-16, 1e-10, 1e-10, 1e0, 1e-14])
@@ -60,13 +60,11 @@ def reference_pass(plant: Plant, inlet: np.ndarray, currents: np.ndarray,
     exit_cost = plant.exit_cost(exit_mach, x_choke_arr)
     per = groups // (ch.sensors - 1)
     sensor_states = states[None, ::per, :4]
-    boundary_cost = states[::per, 4]
-    utility = np.diff(boundary_cost)
     x_end = ch.length if np.isnan(x_choke) else x_choke
-    last = min(int(x_end / (ch.length / (ch.sensors - 1))), ch.sensors - 2)
-    utility[last] = end[4] - boundary_cost[last] + exit_cost[0]
+    utility = split_section_utilities(states[None, ::per, 4], end[4:5], exit_cost,
+                                      np.array([x_end]), ch)
     return PassResult(
         exit_mach=exit_mach, cost=end[4] + exit_cost, choked=np.array([not np.isnan(x_choke)]),
         x_choke=x_choke_arr, sensor_states=sensor_states,
-        sensor_mach=mach_number(sensor_states, plant.gamma), section_utility=utility[None],
+        sensor_mach=mach_number(sensor_states, plant.gamma), section_utility=utility,
         x=np.linspace(0.0, ch.length, groups + 1), profiles=states[None, :, :4])

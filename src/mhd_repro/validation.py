@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import kernels
 from .config import Config, from_mapping, load_config
-from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
 from .plant import Plant, mach_number, total_enthalpy
 from .reference import reference_pass
 
@@ -129,12 +129,6 @@ def error_summary(plant_result, ref: dict[str, np.ndarray]) -> dict[str, float]:
     return out
 
 
-def conductivity(w: np.ndarray, config: Config) -> np.ndarray:
-    """sigma = e n_e muN / N with N = rho / m_air, of states w (..., 4), S/m."""
-    return (ELEMENTARY_CHARGE * config.plasma.mobility_density * AIR_MOLECULE_MASS
-            * w[..., 3] / w[..., 0])
-
-
 def conservation_residuals(plant: Plant, inlet: np.ndarray, currents: np.ndarray
                            ) -> dict[str, np.ndarray]:
     """Conservation along the channel at every group boundary the pass reaches.
@@ -172,8 +166,8 @@ def power_budget(plant: Plant, altitude_km: float, mach: float, current: float) 
         raise ValueError("the power budget needs a pass that does not choke")
     w = seg.states[0]
     budget = plant.power_budget(seg, currents[0])
-    sigma = conductivity(w, cfg)
-    p_el = ch.load_factor * (1 - ch.load_factor) * sigma * w[:, 1] ** 2 * ch.magnetic_field ** 2
+    sigma = kernels.conductivity(w[:, 0], w[:, 3], plant.constants)
+    p_el = kernels.electrical_power(sigma, w[:, 1], plant.constants)
     quadrature = float(np.trapezoid(p_el, dx=plant.group_length) * ch.area)
     return {"altitude_km": altitude_km, "mach": mach, "current": current,
             "mass_flow_kg_s": budget["mass_flow"], "beam_power_W": budget["beam_power"],
@@ -231,12 +225,12 @@ def profile_data(config: Config, groups: int = PROFILE_GROUPS) -> dict:
     return {"x": result.x, "altitude_km": alt, "mach": mach, "current": current,
             "choke_mach": config.limits.choke_mach,
             "exit_mach_target": config.cost.exit_mach_target,
-            "equilibrium_density": float(np.sqrt(
-                config.plasma.beam_energy / config.channel.beam_path * current
-                / (ELEMENTARY_CHARGE * config.plasma.ion_pair_energy) / plant.beta)),
+            "equilibrium_density": float(kernels.equilibrium_density(
+                float(current), plant.beta, plant.constants)),
             "x_choke": result.x_choke,
             "profile_mach": mach_number(w, plant.gamma), "pressure": w[..., 2],
-            "electron_density": w[..., 3], "conductivity": conductivity(w, config)}
+            "electron_density": w[..., 3],
+            "conductivity": kernels.conductivity(w[..., 0], w[..., 3], plant.constants)}
 
 
 def validate(config: Config) -> tuple[dict, dict]:
