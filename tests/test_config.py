@@ -39,6 +39,24 @@ def test_bad_value_names_the_key(raw, section, key, value):
         from_mapping(bad)
 
 
+@pytest.mark.parametrize("path", [
+    "seed_offset",                          # top level
+    "offline.fit_iteration",                # a misspelt key of a stage's section
+    "online.cases.sequential.improvements",  # a key of another case
+    "verification.report_point.altitude",
+])
+def test_unknown_key_is_refused_by_name(raw, path):
+    bad = copy.deepcopy(raw)
+    *parents, key = path.split(".")
+    node = bad
+    for name in parents:
+        node = node[name]
+    node[key] = 1
+    where = ".".join(parents) or "<top level>"
+    with pytest.raises(ConfigError, match=rf"'{where}'.*'{key}' was unexpected"):
+        from_mapping(bad)
+
+
 def test_missing_key_is_named(raw):
     bad = copy.deepcopy(raw)
     del bad["cost"]["p1"]

@@ -1,6 +1,7 @@
 $schema: "https://json-schema.org/draft/2020-12/schema"
-description: The mhd-repro experiment config (config/config.yaml); spec names and SI units.
+description: The mhd-repro experiment config (config/config.yaml); spec names and SI units. Every object refuses keys it does not list (additionalProperties false), so a misspelt key is an error, not a silent default.
 type: object
+additionalProperties: false
 definitions:
   positive: {type: number, exclusiveMinimum: 0}
   nonnegative: {type: number, minimum: 0}
@@ -11,6 +12,7 @@ properties:
   seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
   channel:
     type: object
+    additionalProperties: false
     required: [length, groups, sensors, area, beam_path, magnetic_field, load_factor, group_beam_area]
     properties:
       length: {$ref: "#/definitions/positive"}
@@ -23,12 +25,14 @@ properties:
       group_beam_area: {$ref: "#/definitions/positive"}
   gas:
     type: object
+    additionalProperties: false
     required: [gamma, gas_constant]
     properties:
       gamma: {type: number, exclusiveMinimum: 1}
       gas_constant: {$ref: "#/definitions/positive"}
   plasma:
     type: object
+    additionalProperties: false
     required: [beam_energy, ion_pair_energy, recombination, mobility_density, inlet_electron_density]
     properties:
       beam_energy: {$ref: "#/definitions/positive"}
@@ -38,6 +42,7 @@ properties:
       inlet_electron_density: {$ref: "#/definitions/positive"}
   limits:
     type: object
+    additionalProperties: false
     required: [choke_mach, current_min, current_max]
     properties:
       choke_mach: {type: number, exclusiveMinimum: 1}
@@ -45,11 +50,13 @@ properties:
       current_max: {$ref: "#/definitions/positive"}
   actual_plant:
     type: object
+    additionalProperties: false
     required: [recombination_factor]
     properties:
       recombination_factor: {$ref: "#/definitions/positive"}
   cost:
     type: object
+    additionalProperties: false
     required: [exit_mach_target, p1, q1, r1, r2]
     properties:
       exit_mach_target: {type: number, exclusiveMinimum: 1}
@@ -59,21 +66,28 @@ properties:
       r2: {$ref: "#/definitions/nonnegative"}
   envelope:
     type: object
+    additionalProperties: false
     required: [altitude_km, mach]
     properties:
       altitude_km: {$ref: "#/definitions/range"}
       mach: {$ref: "#/definitions/range"}
   verification:
     type: object
+    additionalProperties: false
     required: [altitude_km, mach, report_point]
     properties:
       altitude_km: {type: array, items: {type: number}, minItems: 1}
       mach: {type: array, items: {type: number, exclusiveMinimum: 1}, minItems: 1}
       report_point:
         type: object
+        additionalProperties: false
         required: [altitude_km, mach]
+        properties:
+          altitude_km: {type: number}
+          mach: {type: number, exclusiveMinimum: 1}
   integrator:
     type: object
+    additionalProperties: false
     required: [relaxation_fraction, transient_fraction, equilibrium_band, max_step, choke_fraction, choke_min_step, choke_tolerance]
     properties:
       relaxation_fraction: {type: number, exclusiveMinimum: 0, maximum: 2.5}
@@ -85,6 +99,7 @@ properties:
       choke_tolerance: {$ref: "#/definitions/positive"}
   validation:
     type: object
+    additionalProperties: false
     required: [currents, random_profiles, grid_altitude_km, grid_mach, plot_current, mach_tolerance, x_choke_tolerance]
     properties:
       currents: {type: array, items: {$ref: "#/definitions/nonnegative"}, minItems: 1}
@@ -96,6 +111,7 @@ properties:
       x_choke_tolerance: {$ref: "#/definitions/positive"}
   offline:
     type: object
+    additionalProperties: false
     required: [states_per_sensor, perturbation, predictor_spread, design_rounds, design_sweeps, fit_iterations, design_iterations, held_out, baseline_currents, baseline_grid, q_samples_per_sensor]
     properties:
       states_per_sensor: {type: integer, minimum: 10}
@@ -120,6 +136,7 @@ properties:
   exploration: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
   online:
     type: object
+    additionalProperties: false
     required: [leg_steps, window, batch_iterations, damping_floor, verify_every, improvement, cases]
     properties:
       leg_steps: {type: integer, minimum: 1}
@@ -129,6 +146,7 @@ properties:
       verify_every: {type: integer, minimum: 1}
       improvement:
         type: object
+        additionalProperties: false
         required: [initial_step, grow, shrink, candidates]
         properties:
           initial_step: {$ref: "#/definitions/positive"}
@@ -137,10 +155,12 @@ properties:
           candidates: {type: integer, minimum: 0}
       cases:
         type: object
+        additionalProperties: false
         required: [simultaneous, sequential, bootstrapped]
         properties:
           simultaneous:
             type: object
+            additionalProperties: false
             required: [evaluation_steps, improvements, step_limit]
             properties:
               evaluation_steps: {type: integer, minimum: 1}
@@ -148,6 +168,7 @@ properties:
               step_limit: {$ref: "#/definitions/positive"}
           sequential:
             type: object
+            additionalProperties: false
             required: [evaluation_steps, improvements_per_sensor, step_limit]
             properties:
               evaluation_steps: {type: integer, minimum: 1}
@@ -155,6 +176,7 @@ properties:
               step_limit: {$ref: "#/definitions/positive"}
           bootstrapped:
             type: object
+            additionalProperties: false
             required: [schedule, step_limit, frozen_window]
             properties:
               schedule:
