@@ -203,8 +203,90 @@ def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
         return float((value(w[held]) - cost[held]).pow(2).mean().sqrt())
 
 
+def baseline_log_alpha(plant: Plant, altitude: np.ndarray, mach: np.ndarray, settings: dict,
+                       envelope: dict) -> np.ndarray:
+    """(n, sections, N) log alpha of the baseline policy: at each flight condition the
+    best uniform current (``interpolated_uniform_current``) in every section."""
+    config = plant.config
+    sections = config.channel.sensors - 1
+    per = config.groups_per_section
+    base = np.log(interpolated_uniform_current(plant, altitude, mach,
+                                               settings["baseline_currents"],
+                                               settings["baseline_grid"], envelope))
+    baseline = np.broadcast_to(base[:, None, None] + uniform_log_alpha(per)[None, None, :],
+                               (len(base), sections, len(uniform_log_alpha(per)))).copy()
+    log(f"offline: baseline uniform currents {np.exp(base).min():.1f}-{np.exp(base).max():.1f} A/m^2")
+    return baseline
+
+
+def start_policy(controller: Controller, w: np.ndarray, baseline: np.ndarray | None,
+                 settings: dict) -> tuple[np.ndarray, float]:
+    """Where controller i's design starts: (centre log alpha (n, N), spread of the first
+    round's samples around it).
+
+    First sweep (``baseline`` given): the controller is fitted to the baseline policy and
+    the predictor's data spread wide (``predictor_spread``); later sweeps start from the
+    controller as designed, with the perturbation's spread.
+    """
+    if baseline is None:
+        return policy_log_alpha(controller, w), settings["perturbation"]
+    controller.features.fit(state_features(t(w)))
+    x, target = controller.inputs(t(w)), t(baseline)
+    minimise(lambda: ((controller.net(x) - target) ** 2).mean(),
+             controller.net.parameters(), settings["fit_iterations"])
+    return baseline, settings["predictor_spread"]
+
+
+def design_rounds(plant: Plant, i: int, w: np.ndarray, controller: Controller,
+                  predictor: SectionPredictor, value_next, centre: np.ndarray, spread: float,
+                  settings: dict, rng: np.random.Generator, gen: torch.Generator,
+                  refit_statistics: bool) -> tuple[dict, float]:
+    """``design_rounds`` rounds of: sample log alpha around the centre, fly section i on
+    the nominal plant, refit predictor i on all samples so far, design controller i
+    against it, recentre on the new design. Returns (the last fit, the predicted
+    objective)."""
+    data = None
+    for rnd in range(settings["design_rounds"]):
+        z = centre + spread * rng.standard_normal(centre.shape)
+        w_next, u, choked, _ = plant.section(w, section_currents(controller, z), i)
+        keep = ~choked
+        new = (w[keep], z[keep], w_next[keep],
+               section_integral(plant, i, w_next[keep], u[keep]))
+        data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
+        fit = fit_predictor(predictor, *data, settings, gen,
+                            refit_statistics=(refit_statistics and rnd == 0),
+                            gamma=plant.gamma)
+        predicted = design_controller(controller, predictor, value_next, w,
+                                      centre, spread, settings["design_iterations"])
+        centre = policy_log_alpha(controller, w)
+        spread = settings["perturbation"]
+    return fit, predicted
+
+
+def judge_on_plant(plant: Plant, i: int, w: np.ndarray, controller: Controller, value_next
+                   ) -> tuple[float, np.ndarray]:
+    """The design judged on the nominal plant itself, not on its predictor: mean of
+    U_i + V*(i+1) over the states, and the choked flags."""
+    z = policy_log_alpha(controller, w)
+    w_next, u, choked, _ = plant.section(w, section_currents(controller, z), i)
+    ok = ~choked
+    with torch.no_grad():
+        v_next = value_next(t(w_next[ok])).numpy()
+    return float(np.mean(section_integral(plant, i, w_next[ok], u[ok]) + v_next)), choked
+
+
 def run_design(config: Config) -> Design:
-    """The whole off-line design; deterministic under ``config.seed``."""
+    """The whole off-line design; deterministic under ``config.seed``.
+
+    sample inlets over the envelope; baseline policy = best uniform current
+    for each sweep:
+        fly the inlets to every sensor (sweep 1: the baseline, later: the controllers),
+            with log alpha perturbed
+        for sensor i = 4..1 (V*(5) = the exit cost):
+            start from the baseline (sweep 1) or the designed controller
+            rounds: sample, fit predictor i, design controller i against V*(i+1)
+            judge the design on the nominal plant; fit V*(i) to the costs-to-go
+    """
     settings = config.raw["offline"]
     rng = np.random.default_rng(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
@@ -212,17 +294,11 @@ def run_design(config: Config) -> Design:
     sections = config.channel.sensors - 1
     per = config.groups_per_section
     cmax = config.limits.current_max
-    n = settings["states_per_sensor"]
     sigma = settings["perturbation"]
 
-    altitude, mach = sample_inlets(config, rng, n)
+    altitude, mach = sample_inlets(config, rng, settings["states_per_sensor"])
     inlet = plant.inlet(altitude, mach)
-    base = np.log(interpolated_uniform_current(plant, altitude, mach,
-                                               settings["baseline_currents"],
-                                               settings["baseline_grid"], config.raw["envelope"]))
-    baseline = np.broadcast_to(base[:, None, None] + uniform_log_alpha(per)[None, None, :],
-                               (n, sections, len(uniform_log_alpha(per)))).copy()
-    log(f"offline: baseline uniform currents {np.exp(base).min():.1f}-{np.exp(base).max():.1f} A/m^2")
+    baseline = baseline_log_alpha(plant, altitude, mach, settings, config.raw["envelope"])
 
     controllers = [Controller(gen, groups=per, current_max=cmax) for _ in range(sections)]
     predictors = [SectionPredictor(gen) for _ in range(sections)]
@@ -242,39 +318,12 @@ def run_design(config: Config) -> Design:
             rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
             w = states[rows, i]
             value_next = values[i + 1] if i + 1 < sections else value_exit
-            if sweep == 0:
-                centre = baseline[rows, i]
-                controller = controllers[i]
-                controller.features.fit(state_features(t(w)))
-                x, target = controller.inputs(t(w)), t(centre)
-                minimise(lambda: ((controller.net(x) - target) ** 2).mean(),
-                         controller.net.parameters(), settings["fit_iterations"])
-                spread = settings["predictor_spread"]
-            else:
-                centre = policy_log_alpha(controllers[i], w)
-                spread = sigma
-            data = None
-            for rnd in range(settings["design_rounds"]):
-                z = centre + spread * rng.standard_normal(centre.shape)
-                w_next, u, choked, _ = plant.section(w, section_currents(controllers[i], z), i)
-                keep = ~choked
-                new = (w[keep], z[keep], w_next[keep],
-                       section_integral(plant, i, w_next[keep], u[keep]))
-                data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
-                fit = fit_predictor(predictors[i], *data, settings, gen,
-                                    refit_statistics=(sweep == 0 and rnd == 0),
-                                    gamma=plant.gamma)
-                predicted = design_controller(controllers[i], predictors[i], value_next, w,
-                                              centre, spread, settings["design_iterations"])
-                centre = policy_log_alpha(controllers[i], w)
-                spread = sigma
-            # The design judged on the nominal plant itself, not on its predictor.
-            z = policy_log_alpha(controllers[i], w)
-            w_next, u, choked, _ = plant.section(w, section_currents(controllers[i], z), i)
-            ok = ~choked
-            with torch.no_grad():
-                v_next = value_next(t(w_next[ok])).numpy()
-            actual = float(np.mean(section_integral(plant, i, w_next[ok], u[ok]) + v_next))
+            centre, spread = start_policy(controllers[i], w,
+                                          baseline[rows, i] if sweep == 0 else None, settings)
+            fit, predicted = design_rounds(plant, i, w, controllers[i], predictors[i],
+                                           value_next, centre, spread, settings, rng, gen,
+                                           refit_statistics=sweep == 0)
+            actual, choked = judge_on_plant(plant, i, w, controllers[i], value_next)
             ctg = rollout(plant, controllers, w, i).cost
             value_rms = fit_value(values[i], w, ctg, settings, gen)
             entry = {"sensor": i + 1, "predictor": fit, "predicted_objective": predicted,

@@ -206,7 +206,15 @@ def _log(message: str) -> None:
 
 
 def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.DataFrame]:
-    """All optima of the reference: the metrics (for optimum.json) and the currents table."""
+    """All optima of the reference: the metrics (for optimum.json) and the currents table.
+
+    for each plant and verification point: start from the best uniform current of a scan,
+    and once more from a random perturbation of it (a restart: is the optimum unique?);
+    optimise both (in threads)
+    re-check each optimum: solve_ivp's cost and exit Mach, the adjoint gradient against
+    finite differences
+    fly the nominal optimum on the actual plant (the model error's cost)
+    """
     points = np.column_stack(verification_points(config))   # (9, 2): altitude km, Mach
     plants = {kind: Plant(config, kind) for kind in Plant.KINDS}
     rng = np.random.default_rng(config.seed)
@@ -220,6 +228,31 @@ def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.D
     groups = config.channel.groups
     restarts = {job: starts[job[0]][job[1]] * np.exp(RESTART_SPREAD * rng.standard_normal(groups))
                 for job in jobs}
+    solved = _optimise_all(plants, inlets, points, starts, restarts, threads)
+
+    metrics = {"points": points.tolist(), "plants": {}}
+    rows = []
+    for kind in Plant.KINDS:
+        entries = []
+        for i, (altitude, mach) in enumerate(points):
+            result, restart = solved[(kind, i)]
+            entries.append(_checked_entry(plants[kind], inlets[kind][i], altitude, mach,
+                                          result, restart, rng))
+            rows += [{"plant": kind, "altitude_km": altitude, "mach": mach, "group": g,
+                      "current": j} for g, j in enumerate(result.currents)]
+        metrics["plants"][kind] = _summary(entries)
+    metrics["nominal_optimum_on_actual"] = _nominal_on_actual(
+        plants["actual"], inlets["actual"], points,
+        np.stack([solved[("nominal", i)][0].currents for i in range(len(points))]))
+    return metrics, pd.DataFrame(rows)
+
+
+def _optimise_all(plants: dict[str, Plant], inlets: dict[str, np.ndarray], points: np.ndarray,
+                  starts: dict[str, np.ndarray], restarts: dict, threads: int
+                  ) -> dict[tuple[str, int], tuple[OptimumResult, OptimumResult]]:
+    """(kind, point) -> (the optimum from the uniform start, the one from the restart),
+    optimised in ``threads`` threads (each job its own kernel buffers)."""
+    groups = next(iter(plants.values())).config.channel.groups
 
     def solve(job):
         kind, i = job
@@ -234,40 +267,31 @@ def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.D
              f"{restart.cost - result.cost:+.1e} from it")
         return result, restart
 
+    jobs = list(restarts)
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        solved = dict(zip(jobs, pool.map(solve, jobs)))
-    results = {job: pair[0] for job, pair in solved.items()}
+        return dict(zip(jobs, pool.map(solve, jobs)))
 
-    metrics = {"points": points.tolist(), "plants": {}}
-    rows = []
-    for kind in Plant.KINDS:
-        plant = plants[kind]
-        entries = []
-        for i, (altitude, mach) in enumerate(points):
-            r = results[(kind, i)]
-            ref = reference_check(plant, inlets[kind][i], r.currents)
-            check = gradient_check(plant, inlets[kind][i], r.currents, rng)
-            _log(f"re-check {kind:7s} {altitude:4.1f} km M {mach:.1f}: reference exit M "
-                 f"{ref['exit_mach']:.5f} (error {ref['exit_mach_error']:.1e}), J error "
-                 f"{ref['cost_error']:.1e}; gradient rel. error {check['max_rel_error']:.1e}")
-            entries.append({
-                "altitude_km": float(altitude), "mach": float(mach),
-                "exit_mach": r.exit_mach, "cost": r.cost, "choked": r.choked,
-                "x_choke": None if np.isnan(r.x_choke) else r.x_choke,
-                "iterations": r.iterations, "evaluations": r.evaluations,
-                "converged": r.converged, "message": r.message,
-                "projected_gradient": r.projected_gradient,
-                "start_current": r.start_current, "start_cost": r.start_cost,
-                "current_min": float(r.currents.min()), "current_max": float(r.currents.max()),
-                "reference": ref, "gradient_check": check,
-                "restart": _restart_summary(r, solved[(kind, i)][1])})
-            rows += [{"plant": kind, "altitude_km": altitude, "mach": mach, "group": g,
-                      "current": j} for g, j in enumerate(r.currents)]
-        metrics["plants"][kind] = _summary(entries)
-    metrics["nominal_optimum_on_actual"] = _nominal_on_actual(
-        plants["actual"], inlets["actual"], points,
-        np.stack([results[("nominal", i)].currents for i in range(len(points))]))
-    return metrics, pd.DataFrame(rows)
+
+def _checked_entry(plant: Plant, inlet: np.ndarray, altitude: float, mach: float,
+                   r: OptimumResult, restart: OptimumResult, rng: np.random.Generator) -> dict:
+    """One point's optimum for optimum.json, re-checked against solve_ivp and with its
+    gradient checked (``rng`` draws the checked directions)."""
+    ref = reference_check(plant, inlet, r.currents)
+    check = gradient_check(plant, inlet, r.currents, rng)
+    _log(f"re-check {plant.kind:7s} {altitude:4.1f} km M {mach:.1f}: reference exit M "
+         f"{ref['exit_mach']:.5f} (error {ref['exit_mach_error']:.1e}), J error "
+         f"{ref['cost_error']:.1e}; gradient rel. error {check['max_rel_error']:.1e}")
+    return {
+        "altitude_km": float(altitude), "mach": float(mach),
+        "exit_mach": r.exit_mach, "cost": r.cost, "choked": r.choked,
+        "x_choke": None if np.isnan(r.x_choke) else r.x_choke,
+        "iterations": r.iterations, "evaluations": r.evaluations,
+        "converged": r.converged, "message": r.message,
+        "projected_gradient": r.projected_gradient,
+        "start_current": r.start_current, "start_cost": r.start_cost,
+        "current_min": float(r.currents.min()), "current_max": float(r.currents.max()),
+        "reference": ref, "gradient_check": check,
+        "restart": _restart_summary(r, restart)}
 
 
 def _restart_summary(result: OptimumResult, restart: OptimumResult) -> dict:

@@ -234,7 +234,14 @@ def profile_data(config: Config, groups: int = PROFILE_GROUPS) -> dict:
 
 
 def validate(config: Config) -> tuple[dict, dict]:
-    """Run the whole stage; returns (metrics for the JSON, data for the figure)."""
+    """Run the whole stage; returns (metrics for the JSON, data for the figure).
+
+    draw the grid (uniform and random profiles at every altitude x Mach)
+    for each plant: plant vs reference on the grid, conservation residuals, speed
+    the power budget at the report point
+    the convergence order at the stiff corner (a random and a uniform profile)
+    the profiles along the channel at the verification points (the figure)
+    """
     rng = np.random.default_rng(config.seed)
     cases = validation_cases(config, rng)
     tolerance = config.raw["validation"]["mach_tolerance"]
@@ -244,28 +251,8 @@ def validate(config: Config) -> tuple[dict, dict]:
                "x_choke_tolerance_m": x_tolerance, "plants": {}}
     scatter = {}
     for kind in Plant.KINDS:
-        plant = Plant(config, kind)
-        comparison = compare_with_reference(plant, cases)
-        summary = error_summary(comparison["plant"], comparison["reference"])
-        summary["within_tolerance"] = bool(
-            summary["exit_mach_max_abs_error"] <= tolerance
-            and summary["x_choke_max_abs_error"] <= x_tolerance)
-        inlet = plant.inlet(cases["altitude_km"], cases["mach"])
-        residuals = conservation_residuals(plant, inlet, cases["currents"])
-        summary["mass_flux_max_rel_deviation"] = float(residuals["mass_flux"].max())
-        summary["energy_max_rel_residual"] = float(residuals["energy"].max())
-        summary["plant_passes_per_s"] = comparison["plant_passes_per_s"]
-        summary["reference_passes_per_s"] = comparison["reference_passes_per_s"]
-        summary["speedup"] = comparison["plant_passes_per_s"] / comparison["reference_passes_per_s"]
-        metrics["plants"][kind] = summary
-        log(f"  {kind}: max |dM_exit| = {summary['exit_mach_max_abs_error']:.2e}, "
-            f"choke disagreements {summary['choke_disagreements']}, "
-            f"mass flux {summary['mass_flux_max_rel_deviation']:.1e}, "
-            f"energy {summary['energy_max_rel_residual']:.1e}")
-        scatter[kind] = {"mean_current": cases["currents"].mean(axis=1),
-                         "uniform": cases["uniform"], "choked": comparison["plant"].choked,
-                         "error": np.abs(comparison["plant"].exit_mach
-                                         - comparison["reference"]["exit_mach"])}
+        metrics["plants"][kind], scatter[kind] = plant_summary(Plant(config, kind), cases,
+                                                               tolerance, x_tolerance)
     metrics["within_tolerance"] = all(p["within_tolerance"] for p in metrics["plants"].values())
     metrics["choke_disagreements"] = sum(p["choke_disagreements"]
                                          for p in metrics["plants"].values())
@@ -275,20 +262,54 @@ def validate(config: Config) -> tuple[dict, dict]:
                                            anchor["mach"], config.raw["validation"]["plot_current"])
     log(f"power budget: {metrics['power_budget']}")
 
+    metrics["convergence"] = convergence(config, rng)
+    return metrics, {"profiles": profile_data(config), "scatter": scatter,
+                     "convergence": metrics["convergence"], "tolerance": tolerance}
+
+
+def plant_summary(plant: Plant, cases: dict[str, np.ndarray], tolerance: float,
+                  x_tolerance: float) -> tuple[dict, dict]:
+    """One plant on the grid: (its metrics: errors against the reference, tolerances met,
+    conservation residuals, speed; the figure's scatter: per case the mean current, the
+    profile kind, the choke flag and the exit-Mach error)."""
+    comparison = compare_with_reference(plant, cases)
+    summary = error_summary(comparison["plant"], comparison["reference"])
+    summary["within_tolerance"] = bool(
+        summary["exit_mach_max_abs_error"] <= tolerance
+        and summary["x_choke_max_abs_error"] <= x_tolerance)
+    inlet = plant.inlet(cases["altitude_km"], cases["mach"])
+    residuals = conservation_residuals(plant, inlet, cases["currents"])
+    summary["mass_flux_max_rel_deviation"] = float(residuals["mass_flux"].max())
+    summary["energy_max_rel_residual"] = float(residuals["energy"].max())
+    summary["plant_passes_per_s"] = comparison["plant_passes_per_s"]
+    summary["reference_passes_per_s"] = comparison["reference_passes_per_s"]
+    summary["speedup"] = comparison["plant_passes_per_s"] / comparison["reference_passes_per_s"]
+    log(f"  {plant.kind}: max |dM_exit| = {summary['exit_mach_max_abs_error']:.2e}, "
+        f"choke disagreements {summary['choke_disagreements']}, "
+        f"mass flux {summary['mass_flux_max_rel_deviation']:.1e}, "
+        f"energy {summary['energy_max_rel_residual']:.1e}")
+    scatter = {"mean_current": cases["currents"].mean(axis=1),
+               "uniform": cases["uniform"], "choked": comparison["plant"].choked,
+               "error": np.abs(comparison["plant"].exit_mach
+                               - comparison["reference"]["exit_mach"])}
+    return summary, scatter
+
+
+def convergence(config: Config, rng: np.random.Generator) -> dict:
+    """The convergence study at ``CONVERGENCE_CASE`` for a random profile (drawn from
+    ``rng``) and a uniform one; ``order`` is the mean of their orders."""
     case = CONVERGENCE_CASE
     stiff = {"random profile": random_profiles(rng, 1, config.channel.groups)[0],
              f"uniform {case['uniform']:g} A/m^2": np.full(config.channel.groups, case["uniform"])}
-    metrics["convergence"] = {"altitude_km": case["altitude_km"], "mach": case["mach"],
-                              "kind": case["kind"], "cases": {}}
+    result = {"altitude_km": case["altitude_km"], "mach": case["mach"],
+              "kind": case["kind"], "cases": {}}
     for name, currents in stiff.items():
         study = convergence_study(config, case["altitude_km"], case["mach"], currents,
                                   case["kind"])
-        metrics["convergence"]["cases"][name] = study
+        result["cases"][name] = study
         log(f"convergence, {name}: order {study['order']:.2f}")
-    metrics["convergence"]["order"] = float(np.mean(
-        [s["order"] for s in metrics["convergence"]["cases"].values()]))
-    return metrics, {"profiles": profile_data(config), "scatter": scatter,
-                     "convergence": metrics["convergence"], "tolerance": tolerance}
+    result["order"] = float(np.mean([s["order"] for s in result["cases"].values()]))
+    return result
 
 
 def plain(value):
