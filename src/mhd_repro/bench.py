@@ -50,8 +50,8 @@ def smooth_currents(rng: np.random.Generator, n: int, config: Config) -> np.ndar
 def flight_conditions(rng: np.random.Generator, n: int, config: Config
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(n,) altitudes (km) and flight Mach numbers drawn uniformly over the envelope."""
-    env = config.raw["envelope"]
-    return rng.uniform(*env["altitude_km"], size=n), rng.uniform(*env["mach"], size=n)
+    env = config.envelope
+    return rng.uniform(*env.altitude_km, size=n), rng.uniform(*env.mach, size=n)
 
 
 def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE_PASSES,

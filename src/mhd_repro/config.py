@@ -111,6 +111,51 @@ class Integrator:
 
 
 @dataclass(frozen=True)
+class Envelope:
+    altitude_km: tuple[float, float]
+    """(lowest, highest) flight altitude, km: the off-line design's samples, the on-line
+    legs."""
+    mach: tuple[float, float]
+    """(lowest, highest) flight Mach number."""
+
+
+@dataclass(frozen=True)
+class ReportPoint:
+    altitude_km: float
+    """Altitude of the point the profile figures and the "before/after" values use, km."""
+    mach: float
+    """Its flight Mach number."""
+
+
+@dataclass(frozen=True)
+class Verification:
+    altitude_km: tuple[float, ...]
+    """Altitudes of the verification grid (Eq. 20), km."""
+    mach: tuple[float, ...]
+    """Flight Mach numbers of the verification grid."""
+    report_point: ReportPoint
+    """One of the grid's points."""
+
+
+@dataclass(frozen=True)
+class Validation:
+    currents: tuple[float, ...]
+    """Uniform current profiles of the validation grid, A/m^2."""
+    random_profiles: int
+    """Random piecewise-constant profiles per grid point (log-uniform 1-100 A/m^2)."""
+    grid_altitude_km: tuple[float, ...]
+    """Altitudes of the validation grid, km."""
+    grid_mach: tuple[float, ...]
+    """Flight Mach numbers of the validation grid."""
+    plot_current: float
+    """Uniform current of the profile figure and of the power budget, A/m^2."""
+    mach_tolerance: float
+    """Largest exit-Mach difference from the solve_ivp reference allowed (dimensionless)."""
+    x_choke_tolerance: float
+    """Largest choke-position difference from the reference allowed, m."""
+
+
+@dataclass(frozen=True)
 class Config:
     seed: int
     """Seed of every random draw."""
@@ -121,8 +166,13 @@ class Config:
     actual_plant: ActualPlant
     cost: Cost
     integrator: Integrator
+    envelope: Envelope
+    verification: Verification
+    validation: Validation
+    exploration: float
+    """eps of Eqs. 8-9: the explored section's alpha x (1 + U(-eps, eps)) (dimensionless)."""
     raw: dict[str, Any]
-    """The whole validated mapping, for the stages' own sections."""
+    """The whole validated mapping, for the sections not typed yet (offline, online)."""
 
     @property
     def sensor_positions(self) -> list[float]:
@@ -138,6 +188,12 @@ class Config:
 def _build(cls, data: dict[str, Any]):
     names = {f.name for f in dataclasses.fields(cls)}
     return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def _tuples(data: dict[str, Any]) -> dict[str, Any]:
+    """The section with its lists as tuples (the dataclasses are frozen); numbers keep
+    the type YAML gave them."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
 
 
 def validate(data: dict[str, Any]) -> None:
@@ -174,5 +230,11 @@ def from_mapping(data: dict[str, Any]) -> Config:
         actual_plant=_build(ActualPlant, data["actual_plant"]),
         cost=_build(Cost, data["cost"]),
         integrator=_build(Integrator, data["integrator"]),
+        envelope=_build(Envelope, _tuples(data["envelope"])),
+        verification=_build(Verification, {
+            **_tuples(data["verification"]),
+            "report_point": _build(ReportPoint, data["verification"]["report_point"])}),
+        validation=_build(Validation, _tuples(data["validation"])),
+        exploration=data["exploration"],
         raw=data,
     )

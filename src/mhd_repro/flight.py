@@ -27,9 +27,9 @@ def flight(config: Config, steps: int, rng: np.random.Generator) -> Flight:
     """
     online = config.raw["online"]
     leg = online["leg_steps"]
-    lo, hi = config.raw["envelope"]["mach"]
+    lo, hi = config.envelope.mach
     legs = -(-steps // leg)
-    altitude = np.repeat(rng.uniform(*config.raw["envelope"]["altitude_km"], legs), leg)
+    altitude = np.repeat(rng.uniform(*config.envelope.altitude_km, legs), leg)
     ramp = np.linspace(lo, hi, leg)
     mach = np.concatenate([ramp if k % 2 == 0 else ramp[::-1] for k in range(legs)])
     return Flight(altitude[:steps], mach[:steps])
@@ -51,16 +51,16 @@ def exploration_offset(rng: np.random.Generator, sections: int, basis: int, eps:
 
 def verification_points(config: Config) -> tuple[np.ndarray, np.ndarray]:
     """The 9 points of Eq. 20: (altitude km (9,), Mach (9,))."""
-    v = config.raw["verification"]
-    alt, mach = np.meshgrid(v["altitude_km"], v["mach"], indexing="ij")
+    v = config.verification
+    alt, mach = np.meshgrid(v.altitude_km, v.mach, indexing="ij")
     return alt.ravel(), mach.ravel()
 
 
 def report_index(config: Config) -> int:
     """Index of the report point (30 km, M 8) among the verification points."""
     alt, mach = verification_points(config)
-    rp = config.raw["verification"]["report_point"]
-    hits = np.flatnonzero(np.isclose(alt, rp["altitude_km"]) & np.isclose(mach, rp["mach"]))
+    rp = config.verification.report_point
+    hits = np.flatnonzero(np.isclose(alt, rp.altitude_km) & np.isclose(mach, rp.mach))
     if len(hits) != 1:
         raise ValueError("verification.report_point must be one of the verification points")
     return int(hits[0])

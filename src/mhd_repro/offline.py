@@ -34,7 +34,7 @@ import torch
 from scipy.interpolate import RegularGridInterpolator
 
 from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
-from .config import Config, load_config
+from .config import Config, Envelope, load_config
 from .fitting import minimise, split
 from .flight import report_index, verification_points
 from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
@@ -54,8 +54,8 @@ def log(message: str) -> None:
 # --- pieces -----------------------------------------------------------------------------
 def sample_inlets(config: Config, rng: np.random.Generator, n: int):
     """n flight conditions uniform over the envelope: (altitude km (n,), Mach (n,))."""
-    env = config.raw["envelope"]
-    return rng.uniform(*env["altitude_km"], n), rng.uniform(*env["mach"], n)
+    env = config.envelope
+    return rng.uniform(*env.altitude_km, n), rng.uniform(*env.mach, n)
 
 
 def uniform_log_alpha(groups: int = 25) -> np.ndarray:
@@ -67,7 +67,7 @@ def uniform_log_alpha(groups: int = 25) -> np.ndarray:
 
 def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray,
                                  scan: tuple[float, float, int], grid: tuple[int, int],
-                                 envelope: dict) -> np.ndarray:
+                                 envelope: Envelope) -> np.ndarray:
     """(n,) the uniform current, A/m^2, of least cost J at each flight condition (the
     design's baseline; ``optimum.best_of_uniform_scan`` is the optimiser's unrefined,
     per-pass scan).
@@ -77,8 +77,8 @@ def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np
     (altitude, Mach, log j): the best uniform current is smooth in the flight condition,
     and scanning every sampled condition took a quarter of the design's time.
     """
-    nodes = (np.linspace(*envelope["altitude_km"], int(grid[0])),
-             np.linspace(*envelope["mach"], int(grid[1])))
+    nodes = (np.linspace(*envelope.altitude_km, int(grid[0])),
+             np.linspace(*envelope.mach, int(grid[1])))
     alt, mch = (a.ravel() for a in np.meshgrid(*nodes, indexing="ij"))
     currents = np.geomspace(scan[0], scan[1], int(scan[2]))
     n, m = len(alt), len(currents)
@@ -204,7 +204,7 @@ def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
 
 
 def baseline_log_alpha(plant: Plant, altitude: np.ndarray, mach: np.ndarray, settings: dict,
-                       envelope: dict) -> np.ndarray:
+                       envelope: Envelope) -> np.ndarray:
     """(n, sections, N) log alpha of the baseline policy: at each flight condition the
     best uniform current (``interpolated_uniform_current``) in every section."""
     config = plant.config
@@ -298,7 +298,7 @@ def run_design(config: Config) -> Design:
 
     altitude, mach = sample_inlets(config, rng, settings["states_per_sensor"])
     inlet = plant.inlet(altitude, mach)
-    baseline = baseline_log_alpha(plant, altitude, mach, settings, config.raw["envelope"])
+    baseline = baseline_log_alpha(plant, altitude, mach, settings, config.envelope)
 
     controllers = [Controller(gen, groups=per, current_max=cmax) for _ in range(sections)]
     predictors = [SectionPredictor(gen) for _ in range(sections)]
@@ -390,19 +390,19 @@ def run(args) -> int:
     args.out_dir.mkdir(parents=True, exist_ok=True)
     save_design(design, args.out_dir / "design.pt")
     metrics = {"design": design.metrics, "points": evaluate(config, design.controllers)}
-    rp = config.raw["verification"]["report_point"]
+    rp = config.verification.report_point
     pts = metrics["points"]
     k = report_index(config)
     metrics["report_point"] = {
-        "altitude_km": rp["altitude_km"], "mach": rp["mach"],
+        "altitude_km": rp.altitude_km, "mach": rp.mach,
         "exit_mach_nominal": pts["nominal"]["exit_mach"][k],
         "exit_mach_actual": pts["actual"]["exit_mach"][k],
-        "profiles": {kind: Plant(config, kind).profile(rp["altitude_km"], rp["mach"],
+        "profiles": {kind: Plant(config, kind).profile(rp.altitude_km, rp.mach,
                                                        np.array(pts[kind]["currents"][k]))
                      for kind in Plant.KINDS}}
     metrics["seconds"] = round(time.time() - t0, 1)
     (args.out_dir / "design_metrics.json").write_text(json.dumps(metrics, indent=2))
-    log(f"offline: design at ({rp['altitude_km']} km, M {rp['mach']}): exit Mach "
+    log(f"offline: design at ({rp.altitude_km} km, M {rp.mach}): exit Mach "
         f"{metrics['report_point']['exit_mach_nominal']:.3f} nominal, "
         f"{metrics['report_point']['exit_mach_actual']:.3f} actual; 9-point mean cost "
         f"{pts['nominal']['mean_cost']:.3f} nominal, {pts['actual']['mean_cost']:.3f} actual "

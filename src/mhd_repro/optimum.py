@@ -374,8 +374,8 @@ def load_optimum(out_dir: str | Path) -> Optimum:
 def report_point_profiles(config: Config, optimum: Optimum) -> dict:
     """Mach and current along the channel at the report point (30 km, M 8): each plant's
     optimum, and the nominal optimum flown on the actual plant (the figures read these)."""
-    rp = config.raw["verification"]["report_point"]
-    alt, mach = rp["altitude_km"], rp["mach"]
+    rp = config.verification.report_point
+    alt, mach = rp.altitude_km, rp.mach
     actual = Plant(config, "actual")
     profiles = {kind: Plant(config, kind).profile(alt, mach, optimum.profile(kind, alt, mach))
                 for kind in Plant.KINDS}

@@ -31,7 +31,7 @@ def q_samples(config: Config, controllers, values, rng: np.random.Generator, ind
     plant = Plant(config, "nominal")
     sections = len(controllers)
     sigma = config.raw["offline"]["perturbation"]
-    eps = config.raw["exploration"]
+    eps = config.exploration
     altitude, mach = sample_inlets(config, rng, n)
     offsets = sigma * rng.standard_normal((n, sections, controllers[0].basis.shape[1]))
     w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets).states[:, index]

@@ -33,6 +33,7 @@ import numpy as np
 
 from . import kernels
 from .config import Config, from_mapping, load_config
+from .flight import verification_points
 from .plant import Plant, mach_number, total_enthalpy
 from .reference import reference_pass
 
@@ -72,17 +73,17 @@ def validation_cases(config: Config, rng: np.random.Generator) -> dict[str, np.n
     Returns a dict with ``altitude_km`` (N,), ``mach`` (N,), ``currents`` (N, groups)
     in A/m^2 and ``uniform`` (N,) bool (False for random profiles).
     """
-    val = config.raw["validation"]
+    val = config.validation
     groups = config.channel.groups
-    uniform = np.repeat(np.asarray(val["currents"], float)[:, None], groups, axis=1)
+    uniform = np.repeat(np.asarray(val.currents, float)[:, None], groups, axis=1)
     alt, mach, currents, is_uniform = [], [], [], []
-    for h in val["grid_altitude_km"]:
-        for m in val["grid_mach"]:
-            profiles = np.vstack([uniform, random_profiles(rng, val["random_profiles"], groups)])
+    for h in val.grid_altitude_km:
+        for m in val.grid_mach:
+            profiles = np.vstack([uniform, random_profiles(rng, val.random_profiles, groups)])
             alt += [h] * len(profiles)
             mach += [m] * len(profiles)
             currents.append(profiles)
-            is_uniform += [True] * len(uniform) + [False] * val["random_profiles"]
+            is_uniform += [True] * len(uniform) + [False] * val.random_profiles
     return {"altitude_km": np.array(alt), "mach": np.array(mach),
             "currents": np.vstack(currents), "uniform": np.array(is_uniform)}
 
@@ -216,10 +217,8 @@ def profile_data(config: Config, groups: int = PROFILE_GROUPS) -> dict:
     raw["channel"]["groups"] = groups
     fine = from_mapping(raw)
     plant = Plant(fine, "nominal")
-    ver = config.raw["verification"]
-    alt, mach = np.meshgrid(ver["altitude_km"], ver["mach"], indexing="ij")
-    alt, mach = alt.ravel(), mach.ravel()
-    current = config.raw["validation"]["plot_current"]
+    alt, mach = verification_points(config)
+    current = config.validation.plot_current
     result = plant.fly(alt, mach, np.full((len(alt), groups), current), profiles=True)
     w = result.profiles
     return {"x": result.x, "altitude_km": alt, "mach": mach, "current": current,
@@ -244,8 +243,8 @@ def validate(config: Config) -> tuple[dict, dict]:
     """
     rng = np.random.default_rng(config.seed)
     cases = validation_cases(config, rng)
-    tolerance = config.raw["validation"]["mach_tolerance"]
-    x_tolerance = config.raw["validation"]["x_choke_tolerance"]
+    tolerance = config.validation.mach_tolerance
+    x_tolerance = config.validation.x_choke_tolerance
     log(f"validation grid: {len(cases['mach'])} cases per plant")
     metrics = {"cases_per_plant": int(len(cases["mach"])), "mach_tolerance": tolerance,
                "x_choke_tolerance_m": x_tolerance, "plants": {}}
@@ -257,9 +256,9 @@ def validate(config: Config) -> tuple[dict, dict]:
     metrics["choke_disagreements"] = sum(p["choke_disagreements"]
                                          for p in metrics["plants"].values())
 
-    anchor = config.raw["verification"]["report_point"]
-    metrics["power_budget"] = power_budget(Plant(config, "nominal"), anchor["altitude_km"],
-                                           anchor["mach"], config.raw["validation"]["plot_current"])
+    anchor = config.verification.report_point
+    metrics["power_budget"] = power_budget(Plant(config, "nominal"), anchor.altitude_km,
+                                           anchor.mach, config.validation.plot_current)
     log(f"power budget: {metrics['power_budget']}")
 
     metrics["convergence"] = convergence(config, rng)

@@ -93,7 +93,7 @@ class Learner:
             self.verify()
         explored, offset = exploration_offset(self.rng, self.sections,
                                               self.controllers[0].basis.shape[1],
-                                              self.config.raw["exploration"], explore)
+                                              self.config.exploration, explore)
         alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
         episode = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach), 0,
                           offset[None])
