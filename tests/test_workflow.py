@@ -17,7 +17,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURE_RULES = {"figure_q", "figure_profiles", "figure_offline_design", "tables",
-                "seed_statistics", "figure_learning_curves"}
+                "seed_statistics", "figure_learning_curves", "claims"}
 ALL_FIGURES = {"figure_q": 3, "figure_profiles": 3, "figure_offline_design": 1,
                "figure_learning_curves": 1}
 SHIPPED_SEEDS = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["seeds"]
@@ -124,7 +124,8 @@ def edit(path: Path) -> str:
     ("plots/style.py", ALL_FIGURES),
     ("plots/learning.py", {"figure_learning_curves": 1}),
     ("seeds.py", {"seed_statistics": 1}),
-    ("tables.py", {"tables": 1, "seed_statistics": 1, "figure_learning_curves": 1}),
+    ("tables.py", {"tables": 1, "seed_statistics": 1, "figure_learning_curves": 1,
+                   "claims": 1}),
 ])
 def test_editing_a_plotting_module_reruns_only_its_figures(built_clone, module, expected):
     path = built_clone / "src" / "mhd_repro" / module
