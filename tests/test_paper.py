@@ -20,7 +20,7 @@ import workflow_run
 PAPER = {"before": 1.81, "simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
 
 MISSES = {
-    "before": ((1.575, 1.665),
+    "before": ((1.573, 1.667),
                "the off-line design on the actual plant: its controllers read the sensor "
                "states and raise the downstream currents on the actual plant, which corrects "
                "most of the model error before any learning; the nominal optimum flown "
