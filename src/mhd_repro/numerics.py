@@ -23,8 +23,8 @@ comparing their outputs bit for bit (``tests/test_portability.py``):
   kernels by CPU: ``OPENBLAS_CORETYPE=Haswell`` takes the AVX2 kernels on every CPU that
   has AVX2 and FMA. Where the machine sets ``OPENBLAS_CORETYPE`` itself (some do, because
   older OpenBLAS builds crash or compute wrong results on their CPUs), it is left alone,
-  and so is a CPU without AVX2: there the optimum and the reference may differ in their
-  last bits from the committed results.
+  and so is a CPU without AVX2: there whatever goes through OpenBLAS (the optimum, the
+  reference re-checks, the design's baseline) may differ in its last bits.
 - numba's kernels are compiled without fast-math, so LLVM neither reassociates nor fuses
   multiply-adds: AVX2 and AVX-512 builds (``NUMBA_CPU_NAME``) give the same bits.
 - Threads: every training stage runs torch and MKL on one thread; numba's parallel
