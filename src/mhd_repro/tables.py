@@ -93,8 +93,7 @@ def results_table(metrics: dict[str, dict], optimum: dict) -> pd.DataFrame:
                      "exit_mach_min": min(m["after"]["exit_mach"]),
                      "exit_mach_max": max(m["after"]["exit_mach"]),
                      "mean_cost": m["after"]["mean_cost"],
-                     "gap_closed": (before["mean_cost"] - m["after"]["mean_cost"])
-                     / (before["mean_cost"] - opt["mean_cost"])})
+                     "gap_closed": m["gap_closed"]})      # online/stage.py's gap_closed
     report = first["report_point"]
     at_report = [p for p in opt["points"] if p["altitude_km"] == report["altitude_km"]
                  and p["mach"] == report["mach"]]
