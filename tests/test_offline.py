@@ -28,9 +28,10 @@ def test_uniform_log_alpha_gives_a_nearly_uniform_profile():
 def test_best_uniform_current_beats_its_neighbours():
     config = small_config()
     plant = Plant(config, "nominal")
-    j = offline.best_uniform_current(plant, np.array([30.0]), np.array([8.0]), (2.0, 100.0, 40),
-                                     config.raw["offline"]["baseline_grid"],
-                                     config.raw["envelope"])
+    j = offline.interpolated_uniform_current(plant, np.array([30.0]), np.array([8.0]),
+                                             (2.0, 100.0, 40),
+                                             config.raw["offline"]["baseline_grid"],
+                                             config.envelope)
     costs = [plant.fly(30.0, 8.0, np.full((1, 100), j[0] * f)).cost[0] for f in (0.9, 1.0, 1.1)]
     assert costs[1] < costs[0] and costs[1] < costs[2]
 

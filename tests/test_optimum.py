@@ -9,7 +9,7 @@ import yaml
 
 from mhd_repro.config import from_mapping, load_config
 from mhd_repro.gradient import CostGradientKernel
-from mhd_repro.optimum import (add_arguments, best_uniform_current, load_optimum,
+from mhd_repro.optimum import (add_arguments, best_of_uniform_scan, load_optimum,
                                optimise_pass, reference_check, run)
 from mhd_repro.plant import Plant
 
@@ -33,7 +33,7 @@ def test_optimiser_beats_the_best_uniform_current_within_bounds(config):
     # below the best uniform current's. KKT: a group held at the upper bound wants more.
     plant = Plant(_with(config, limits__current_max=13.0))
     inlet = plant.inlet(30.0, 8.0)[0]
-    uniform, uniform_cost = best_uniform_current(plant, inlet)
+    uniform, uniform_cost = best_of_uniform_scan(plant, inlet)
     result = optimise_pass(plant, inlet)
     assert result.start_current == uniform[0]
     assert result.cost < uniform_cost[0] - 1e-4

@@ -94,10 +94,6 @@ def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np
     return np.exp(interpolate(np.column_stack([altitude_km, mach])))
 
 
-best_uniform_current = interpolated_uniform_current
-"""The old name (tests/test_offline.py still uses it)."""
-
-
 def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
     """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4), differentiable (torch;
     Mach number as ``plant.mach_number``, exit term ``plant.exit_mach_cost``)."""

@@ -110,10 +110,6 @@ def best_of_uniform_scan(plant: Plant, inlet: np.ndarray) -> tuple[np.ndarray, n
     return grid[best], cost[np.arange(len(cost)), best]
 
 
-best_uniform_current = best_of_uniform_scan
-"""The old name (tests/test_optimum.py still uses it)."""
-
-
 def optimise_pass(plant: Plant, inlet: np.ndarray, x0: np.ndarray | None = None,
                   kernel: CostGradientKernel | None = None) -> OptimumResult:
     """Minimise J of one pass over its 100 beam currents (bounded L-BFGS-B, adjoint gradient).
