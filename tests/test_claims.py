@@ -3,7 +3,6 @@ histories are built so that a claim holds, then changed so that it fails."""
 
 import json
 
-import numpy as np
 import pandas as pd
 import pytest
 import synthetic_results as synth
