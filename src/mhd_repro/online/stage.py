@@ -21,8 +21,9 @@ from . import bootstrapped, sequential, simultaneous
 from ..optimum import load_optimum
 from .common import finish, make_learner
 
-CASES = dict(zip(CASE_KEYS, (simultaneous, sequential, bootstrapped)))
-"""Case name -> algorithm module (Cases 1, 2, 3 of Sec. V, in cases.py's order)."""
+CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
+"""Case name -> algorithm module (Cases 1, 2, 3 of Sec. V)."""
+assert tuple(CASES) == CASE_KEYS, "one algorithm module per case of cases.py, in its order"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
