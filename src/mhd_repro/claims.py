@@ -15,7 +15,6 @@ A sensor is *frozen* (Cases 2, 3) from its last improvement to the end of the ru
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -24,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from .cases import CASE_KEYS
-from .sweeps import add_run_arguments, parse_runs
+from .sweeps import add_run_arguments, parse_runs, read_metrics
 from .tables import to_markdown
 
 TRACKING_LIMIT = 0.1
@@ -59,10 +58,7 @@ def read_runs(runs: list[tuple[int, float, str, Path]]) -> dict[int, dict[str, R
     """seed -> case -> Run, from ``--run SEED FACTOR CASE DIR`` arguments."""
     out: dict[int, dict[str, Run]] = {}
     for seed, _factor, case, run_dir in runs:
-        metrics = json.loads((Path(run_dir) / "metrics.json").read_text())
-        if metrics["case"] != case or int(metrics["seed"]) != int(seed):
-            raise ValueError(f"{run_dir}/metrics.json holds case {metrics['case']!r}, seed "
-                             f"{metrics['seed']}; expected {case!r}, seed {seed}")
+        metrics = read_metrics(seed, case, run_dir)
         out.setdefault(int(seed), {})[case] = Run(
             metrics, pd.read_csv(Path(run_dir) / "verification.csv"))
     for seed, cases in out.items():

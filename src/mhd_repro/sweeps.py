@@ -47,17 +47,23 @@ WORST = {"before_exit_mach": "target", "after_exit_mach": "target",
 """Which seed is the worst: farthest from M_e ("target"), largest or smallest value."""
 
 
-def read_run(seed: int, factor: float, case: str, run_dir: str | Path) -> dict:
-    """One row of :func:`collect` from ``run_dir/metrics.json`` of the on-line stage.
+def read_metrics(seed: int, case: str, run_dir: str | Path) -> dict:
+    """``run_dir/metrics.json`` of the on-line stage, checked to be that case and seed.
 
-    Raises ValueError if the file belongs to another case or seed than the sweep says
+    Raises ValueError if the file belongs to another case or seed than the caller says
     (a mislabelled run would silently move a point between curves).
     """
     path = Path(run_dir) / "metrics.json"
     metrics = json.loads(path.read_text())
     if metrics["case"] != case or int(metrics["seed"]) != int(seed):
         raise ValueError(f"{path} holds case {metrics['case']!r}, seed {metrics['seed']}; "
-                         f"the sweep expects case {case!r}, seed {seed}")
+                         f"the run list expects case {case!r}, seed {seed}")
+    return metrics
+
+
+def read_run(seed: int, factor: float, case: str, run_dir: str | Path) -> dict:
+    """One row of :func:`collect` from ``run_dir/metrics.json`` (see :func:`read_metrics`)."""
+    metrics = read_metrics(seed, case, run_dir)
     optimum = metrics.get("optimum") or {}
     return {
         "seed": int(seed), "recombination_factor": float(factor), "case": case,

@@ -11,7 +11,6 @@ marked in (b). Read from each run's ``metrics.json`` (``curve``, ``before``, ``o
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import matplotlib
@@ -21,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ..sweeps import add_run_arguments, parse_runs  # noqa: E402
+from ..sweeps import add_run_arguments, parse_runs, read_metrics  # noqa: E402
 from ..cases import CASE_KEYS as CASES  # noqa: E402
 from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
 from .style import LABELS, STAGE_STYLES, case_title, figure_style, save  # noqa: E402
@@ -33,10 +32,7 @@ def read_curves(runs: list[tuple[int, float, str, Path]]) -> pd.DataFrame:
     report_exit_mach, and the run's before/optimum levels."""
     rows = []
     for seed, _factor, case, run_dir in runs:
-        metrics = json.loads((Path(run_dir) / "metrics.json").read_text())
-        if metrics["case"] != case or int(metrics["seed"]) != int(seed):
-            raise ValueError(f"{run_dir}/metrics.json holds case {metrics['case']!r}, seed "
-                             f"{metrics['seed']}; expected {case!r}, seed {seed}")
+        metrics = read_metrics(seed, case, run_dir)
         if not metrics.get("curve"):
             raise ValueError(f"{run_dir}/metrics.json has no learning curve ('curve')")
         for point in metrics["curve"]:
