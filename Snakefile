@@ -19,6 +19,7 @@ include: "workflow/rules/online.smk"
 include: "workflow/rules/figures.smk"
 include: "workflow/rules/seeds.smk"
 include: "workflow/rules/sweeps.smk"
+include: "workflow/rules/baselines.smk"
 
 
 # Cheap rules run on the submit host under a cluster profile; figure rules join later.

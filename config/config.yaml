@@ -109,3 +109,20 @@ online:                        # spec section 6
 sweep:                         # `snakemake sweep`: the three cases per seed x model error
   seeds: [0, 1, 2]             # each its own off-line design, Q init and on-line runs (at the experiment's factor: those of `all`)
   recombination_factors: [1.0, 1.6, 2.0, 2.5]   # actual_plant.recombination_factor; the experiment's own is always added
+
+baselines:                     # `snakemake baselines` (our addition): simpler uses of Case 1's 750 passes, same flight, same verification
+  passes: 750                  # passes through the actual plant (Case 1's budget)
+  redesign:                    # model-based: refit the section predictors on the actual transitions, redo the DP design (baselines/redesign.py)
+    periods: 5                 # a redesign after each 150 passes
+    nominal_weight: 0.0        # share of the predictor fit's loss on nominal transitions (0: the nominal data enter as the warm start only; measured, see the module)
+    nominal_samples: 1000      # nominal transitions per section, drawn only if nominal_weight > 0
+    states: 1000               # envelope inlets flown through the refitted predictors to design on
+    fit_iterations: 100        # warm-started L-BFGS iterations of each predictor and V* refit
+    design_iterations: 100     # L-BFGS iterations of each controller redesign
+    trust_radius: 0.2          # log alpha kept within this of the controller in force (per basis weight)
+  spsa:                        # model-free: SPSA on the controllers' 420 weights, quartets of passes (baselines/spsa.py)
+    a: 0.03                    # gain a_k = a / (k + 1 + stability)^alpha (seed 0: 0.01 -> 76%, 0.03 -> 87%, 0.06 -> 84%, 0.12 -> 73% of the gap)
+    c: 0.02                    # perturbation c_k = c / (k + 1)^gamma, per weight (0.02: RMS log alpha change ~0.07)
+    alpha: 0.602               # Spall's (1998) exponents
+    gamma: 0.101
+    stability: 18              # A, 10% of the ~180 gradient estimates (Spall)

@@ -218,13 +218,14 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                              "are shown there)")
 
 
-def parse_runs(args) -> list[tuple[int, float, str, Path]]:
-    """The ``--run`` arguments, typed; ValueError names a bad one."""
+def parse_runs(args, known=CASES) -> list[tuple[int, float, str, Path]]:
+    """The ``--run`` arguments, typed; ValueError names a bad one. ``known``: the case
+    (or baseline) names a run may have."""
     runs = []
     for seed, factor, case, run_dir in args.run:
-        if case not in CASES:
+        if case not in known:
             raise ValueError(f"--run {seed} {factor} {case}: unknown case, expected one of "
-                             f"{list(CASES)}")
+                             f"{list(known)}")
         try:
             runs.append((int(seed), float(factor), case, Path(run_dir)))
         except ValueError:

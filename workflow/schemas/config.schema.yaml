@@ -191,3 +191,31 @@ properties:
     properties:
       seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
       recombination_factors: {type: array, items: {$ref: "#/definitions/positive"}, minItems: 1, uniqueItems: true}
+  baselines:
+    type: object
+    required: [passes, redesign, spsa]
+    additionalProperties: false
+    properties:
+      passes: {type: integer, minimum: 1}
+      redesign:
+        type: object
+        additionalProperties: false
+        required: [periods, nominal_weight, nominal_samples, states, fit_iterations, design_iterations, trust_radius]
+        properties:
+          periods: {type: integer, minimum: 1}
+          nominal_weight: {type: number, minimum: 0, exclusiveMaximum: 1}
+          nominal_samples: {type: integer, minimum: 1}
+          states: {type: integer, minimum: 1}
+          fit_iterations: {type: integer, minimum: 1}
+          design_iterations: {type: integer, minimum: 1}
+          trust_radius: {$ref: "#/definitions/positive"}
+      spsa:
+        type: object
+        additionalProperties: false
+        required: [a, c, alpha, gamma, stability]
+        properties:
+          a: {$ref: "#/definitions/positive"}
+          c: {$ref: "#/definitions/positive"}
+          alpha: {$ref: "#/definitions/positive"}
+          gamma: {$ref: "#/definitions/nonnegative"}
+          stability: {$ref: "#/definitions/nonnegative"}

@@ -66,6 +66,8 @@ class Learner:
     plant: Plant = field(init=False)
     damping: list[Damping] = field(init=False)
     step: int = 0
+    verified_at: int = -1
+    """The step of the last verification (a step is verified once)."""
     flight_log: list[dict] = field(default_factory=list)
     verification: list[dict] = field(default_factory=list)
     improvements: list[dict] = field(default_factory=list)
@@ -87,16 +89,23 @@ class Learner:
         return len(self.controllers)
 
     # -- one time step T_k: one pass through the channel -------------------------------
-    def fly(self, explore: int | None = None) -> tuple[Rollout, int]:
-        """One episode at this step's flight condition, one section exploring (Eqs. 8-9)."""
-        if self.step % self.settings["verify_every"] == 0:
+    def verify_if_due(self) -> None:
+        """Verify the controllers in force if this step starts a verification period (once)."""
+        if self.step % self.settings["verify_every"] == 0 and self.verified_at != self.step:
             self.verify()
-        explored, offset = exploration_offset(self.rng, self.sections,
-                                              self.controllers[0].basis.shape[1],
-                                              self.config.exploration, explore)
+
+    def fly(self, explore: int | None = None, exploring: bool = True) -> tuple[Rollout, int]:
+        """One episode at this step's flight condition, one section exploring (Eqs. 8-9);
+        ``exploring=False`` flies the controllers as they are (explored section -1)."""
+        self.verify_if_due()
+        explored, offset = -1, None
+        if exploring:
+            explored, offset = exploration_offset(self.rng, self.sections,
+                                                  self.controllers[0].basis.shape[1],
+                                                  self.config.exploration, explore)
+            offset = offset[None]
         alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
-        episode = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach), 0,
-                          offset[None])
+        episode = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach), 0, offset)
         exit_mach = float(rollout_exit_mach(episode, self.plant)[0])
         self.flight_log.append({"step": self.step, "altitude_km": float(alt), "mach": float(mach),
                                 "explored_section": explored + 1, "exit_mach": exit_mach,
@@ -185,6 +194,7 @@ class Learner:
     def verify(self) -> None:
         """Actual average cost-to-go per sensor and the Q networks' average (Eq. 19), and
         the learning curve: 9-point mean cost and exit Mach at the report point."""
+        self.verified_at = self.step
         check = self.check_points()
         self.curve.append({"step": self.step, "mean_cost": check["mean_cost"],
                            "report_exit_mach": check["report_exit_mach"]})
@@ -218,9 +228,13 @@ def make_learner(config: Config, case: str, design: Path, q_networks: Path, step
     """A learner starting from the off-line networks; its rng is seeded by config and case."""
     controllers, _, _ = load_design(config, design)
     qs = load_q_networks(q_networks)
-    rng = np.random.default_rng([config.seed, sum(map(ord, case))])
     return Learner(config, case, copy.deepcopy(controllers), copy.deepcopy(qs), step_limit,
-                   rng, steps)
+                   case_rng(config, case), steps)
+
+
+def case_rng(config: Config, case: str) -> np.random.Generator:
+    """A case's random stream, seeded by config and case; the flight is its first draw."""
+    return np.random.default_rng([config.seed, sum(map(ord, case))])
 
 
 def finish(learner: Learner) -> dict:

@@ -42,6 +42,32 @@ def gap_closed(before: float, after: float, optimum: float) -> float:
     return (before - after) / (before - optimum)
 
 
+def add_optimum(metrics: dict, plant, optimum_dir: Path) -> None:
+    """The true optimum's profile at the report point, its 9-point cost and the share of
+    the gap to it the run closed, into a run's metrics."""
+    optimum = load_optimum(optimum_dir)
+    rp = metrics["report_point"]
+    currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
+    rp["profiles"]["optimum"] = plant.profile(rp["altitude_km"], rp["mach"], currents)
+    mean = optimum.metrics["plants"]["actual"]["mean_cost"]
+    metrics["optimum"] = {"mean_cost": mean,
+                          "report_exit_mach": rp["profiles"]["optimum"]["exit_mach"]}
+    metrics["gap_closed"] = gap_closed(metrics["before"]["mean_cost"],
+                                       metrics["after"]["mean_cost"], mean)
+
+
+def save(out: Path, learner, metrics: dict) -> None:
+    """A run's verification.csv (if it has Q networks), flight_log.csv, metrics.json and
+    networks.pt under ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    if learner.q_networks:
+        pd.DataFrame(learner.verification).to_csv(out / "verification.csv", index=False)
+    pd.DataFrame(learner.flight_log).to_csv(out / "flight_log.csv", index=False)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    torch.save({"controllers": [c.state_dict() for c in learner.controllers],
+                "q_networks": [q.state_dict() for q in learner.q_networks]}, out / "networks.pt")
+
+
 def run(args) -> int:
     config = load_config(args.config)
     torch.set_num_threads(1)
@@ -52,23 +78,8 @@ def run(args) -> int:
     module.learn(learner)
     metrics = finish(learner)
     if args.optimum_dir is not None:
-        optimum = load_optimum(args.optimum_dir)
-        rp = metrics["report_point"]
-        currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
-        rp["profiles"]["optimum"] = learner.plant.profile(rp["altitude_km"], rp["mach"],
-                                                          currents)
-        mean = optimum.metrics["plants"]["actual"]["mean_cost"]
-        metrics["optimum"] = {"mean_cost": mean,
-                              "report_exit_mach": rp["profiles"]["optimum"]["exit_mach"]}
-        metrics["gap_closed"] = gap_closed(metrics["before"]["mean_cost"],
-                                           metrics["after"]["mean_cost"], mean)
-    out = args.out_dir or Path("results/online") / args.case
-    out.mkdir(parents=True, exist_ok=True)
-    pd.DataFrame(learner.verification).to_csv(out / "verification.csv", index=False)
-    pd.DataFrame(learner.flight_log).to_csv(out / "flight_log.csv", index=False)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    torch.save({"controllers": [c.state_dict() for c in learner.controllers],
-                "q_networks": [q.state_dict() for q in learner.q_networks]}, out / "networks.pt")
+        add_optimum(metrics, learner.plant, args.optimum_dir)
+    save(args.out_dir or Path("results/online") / args.case, learner, metrics)
     print(f"[{args.case}] exit Mach at the report point {metrics['before']['report_exit_mach']:.3f}"
           f" -> {metrics['after']['report_exit_mach']:.3f}; 9-point mean cost "
           f"{metrics['before']['mean_cost']:.3f} -> {metrics['after']['mean_cost']:.3f} "

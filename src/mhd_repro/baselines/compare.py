@@ -1,0 +1,102 @@
+"""The baselines against Cases 1-3 at equal passes through the actual plant, over seeds.
+
+Every run's learning curve (the verification on the 9 points every 30 passes, no
+exploration) gives, at 150, 300 and 750 passes, the share of the gap between the
+off-line design and the actual plant's optimum closed, (J_before - J) / (J_before - J_opt)
+of the 9-point mean cost J, and the exit Mach at (30 km, M 8) after 750 passes. Case 2
+flies 1200 passes and Case 3 775: they are read at 750, mid-run for Case 2.
+
+Outputs: ``runs.csv`` (one row per method and seed), ``baselines.csv`` (long: method,
+metric, seeds, mean, sd, min, max) and ``baselines.md`` (the README's table, mean +- sd).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..cases import CASE_KEYS, CASES
+from ..sweeps import add_run_arguments, parse_runs, read_metrics
+from ..tables import to_markdown
+from . import METHOD_LABELS
+
+PASSES = (150, 300, 750)
+"""Passes at which the gap closed is compared."""
+BUDGET = 750
+"""Passes after which the exit Mach is compared (Case 1's budget)."""
+METHODS = CASE_KEYS + tuple(METHOD_LABELS)
+LABELS = {**{key: case.label for key, case in CASES.items()}, **METHOD_LABELS}
+
+
+def at(curve: list[dict], passes: int, key: str, where: Path) -> float:
+    """The learning curve's ``key`` at ``passes`` (ValueError if the run never got there)."""
+    for point in curve:
+        if point["step"] == passes:
+            return float(point[key])
+    raise ValueError(f"{where}: the learning curve has no point at {passes} passes")
+
+
+def read_run(seed: int, method: str, run_dir: Path) -> dict:
+    """One row of ``runs.csv``."""
+    m = read_metrics(seed, method, run_dir)
+    before, optimum = m["before"]["mean_cost"], m["optimum"]["mean_cost"]
+    row = {"method": method, "seed": seed, "passes": int(m["steps"]),
+           "before_mean_cost": before, "optimum_mean_cost": optimum}
+    for n in PASSES:
+        cost = at(m["curve"], n, "mean_cost", run_dir)
+        row[f"gap_closed_{n}"] = (before - cost) / (before - optimum)
+    row[f"exit_mach_{BUDGET}"] = at(m["curve"], BUDGET, "report_exit_mach", run_dir)
+    return row
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """Long table: method, metric, seeds, mean, sd (sample), min, max."""
+    metrics = [f"gap_closed_{n}" for n in PASSES] + [f"exit_mach_{BUDGET}"]
+    rows = []
+    for method in [m for m in METHODS if m in set(runs.method)]:
+        part = runs[runs.method == method]
+        for metric in metrics:
+            v = part[metric].to_numpy()
+            rows.append({"method": method, "metric": metric, "seeds": len(v),
+                         "mean": v.mean(), "sd": v.std(ddof=1) if len(v) > 1 else np.nan,
+                         "min": v.min(), "max": v.max()})
+    return pd.DataFrame(rows)
+
+
+def readme_table(summary: pd.DataFrame) -> str:
+    wide = []
+    for method, part in summary.groupby("method", sort=False):
+        row = {"method": LABELS[method], "seeds": int(part.seeds.iloc[0])}
+        for _, r in part.iterrows():
+            pct = r.metric.startswith("gap")
+            row[r.metric] = (f"{r['mean']:.0%} ± {r.sd:.0%}" if pct
+                             else f"{r['mean']:.3f} ± {r.sd:.3f}")
+        wide.append(row)
+    columns = {"method": ("method", "{}"), "seeds": ("seeds", "{}"),
+               **{f"gap_closed_{n}": (f"gap closed at {n} passes", "{}") for n in PASSES},
+               f"exit_mach_{BUDGET}": (f"exit Mach at (30 km, M 8) after {BUDGET} passes",
+                                       "{}")}
+    return to_markdown(pd.DataFrame(wide), columns)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--runs-out", type=Path, required=True, help="the per-run CSV")
+    parser.add_argument("--out-dir", type=Path, default=Path("results/tables"), metavar="DIR")
+
+
+def run(args) -> int:
+    runs = pd.DataFrame([read_run(seed, method, run_dir)
+                         for seed, _, method, run_dir in parse_runs(args, METHODS)])
+    summary = summarise(runs)
+    args.runs_out.parent.mkdir(parents=True, exist_ok=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    runs.to_csv(args.runs_out, index=False)
+    summary.to_csv(args.out_dir / "baselines.csv", index=False)
+    table = readme_table(summary)
+    (args.out_dir / "baselines.md").write_text(table)
+    print(table)
+    return 0

@@ -1,0 +1,61 @@
+"""The baselines' command: fly one baseline over Case 1's flight and write its results.
+
+Outputs under ``--out-dir`` (``results/baselines/seed<s>/<method>``): ``flight_log.csv``,
+``metrics.json`` (as an on-line case's: before, after, the learning curve of the
+verification every 30 passes, the optimum and the gap closed) and the final controllers
+``networks.pt`` (not committed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+from pathlib import Path
+
+import torch
+
+from ..config import load_config
+from ..offline import load_design
+from ..online.common import Learner, case_rng, finish
+from ..online.stage import add_optimum, save
+from . import redesign, spsa
+
+METHODS = {"model_based": redesign, "spsa": spsa}
+"""Baseline name -> module (its ``learn`` flies the passes)."""
+FLIGHT_OF = "simultaneous"
+"""The case whose flight (and, for the redesign, exploration draws) the baselines fly."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("method", choices=list(METHODS), help="which baseline")
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
+    parser.add_argument("--optimum-dir", type=Path, required=True,
+                        help="where the optimum stage wrote optimum.json and "
+                             "optimum_currents.csv (for the gap to optimal)")
+    parser.add_argument("--out-dir", type=Path, default=None,
+                        help="default results/baselines/seed<seed>/<method>")
+
+
+def run(args) -> int:
+    config = load_config(args.config)
+    if "baselines" not in config.raw:
+        raise ValueError(f"{args.config or 'the config'} has no 'baselines' section")
+    torch.set_num_threads(1)
+    controllers, values, predictors = load_design(config, args.design)
+    learner = Learner(config, args.method, copy.deepcopy(controllers), [], math.inf,
+                      case_rng(config, FLIGHT_OF), config.raw["baselines"]["passes"])
+    if args.method == "model_based":
+        redesign.learn(learner, values, predictors)   # the design's models start the refits
+    else:
+        spsa.learn(learner)                            # model-free: pass costs only
+    metrics = finish(learner)
+    add_optimum(metrics, learner.plant, args.optimum_dir)
+    save(args.out_dir or Path(f"results/baselines/seed{config.seed}/{args.method}"),
+         learner, metrics)
+    print(f"[{args.method}] exit Mach at the report point "
+          f"{metrics['before']['report_exit_mach']:.3f} -> "
+          f"{metrics['after']['report_exit_mach']:.3f}; 9-point mean cost "
+          f"{metrics['before']['mean_cost']:.3f} -> {metrics['after']['mean_cost']:.3f}, "
+          f"gap closed {metrics['gap_closed']:.0%} ({metrics['seconds']} s)")
+    return 0

@@ -1,0 +1,82 @@
+"""The baselines against Cases 1-3 at equal passes: ``figures/baselines.png``.
+
+(a) the 9-point mean cost J of Eq. 3 and (b) the exit Mach at (30 km, M 8), both from
+the verification every 30 passes (no exploration, actual plant), against the passes
+flown through the actual plant, for the three cases and the two baselines: the mean over
+seeds as a line, the seeds' range shaded; the off-line design's level (mean over seeds)
+and the actual plant's optimum as horizontal lines; a vertical line at Case 1's budget of
+750 passes, where the table compares them (Case 2 goes on to 1200, Case 3 to 775).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+from ..baselines.compare import BUDGET, LABELS, METHODS  # noqa: E402
+from ..sweeps import add_run_arguments, parse_runs  # noqa: E402
+from .learning import read_curves  # noqa: E402
+from .style import STAGE_STYLES, figure_style, save  # noqa: E402
+from .sweeps import CASE_COLOURS, _target_line  # noqa: E402
+
+COLOURS = {**CASE_COLOURS, "model_based": "tab:orange", "spsa": "tab:cyan"}
+"""The cases keep their colours of the other figures; red is the design's level."""
+LINES = {"model_based": "--", "spsa": "--"}
+"""Baselines dashed, cases solid."""
+
+
+def baselines_figure(curves, exit_mach_target: float) -> plt.Figure:
+    """The two-panel figure of the module docstring from :func:`read_curves`' table."""
+    seeds = curves.seed.nunique()
+    with figure_style():
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.8), constrained_layout=True)
+        for ax, value, label in ((axes[0], "mean_cost", "9-point mean cost J (Eq. 3)"),
+                                 (axes[1], "report_exit_mach", "exit Mach at (30 km, M 8)")):
+            for method in METHODS:
+                part = curves[curves.case == method]
+                if part.empty:
+                    continue
+                by_pass = part.groupby("step")[value]
+                passes = np.array(sorted(part.step.unique()))
+                ax.plot(passes, by_pass.mean().loc[passes], color=COLOURS[method],
+                        ls=LINES.get(method, "-"), drawstyle="steps-post",
+                        label=f"{LABELS[method]}, mean")
+                ax.fill_between(passes, by_pass.min().loc[passes], by_pass.max().loc[passes],
+                                color=COLOURS[method], alpha=0.10, lw=0, step="post")
+            level = value.replace("report_", "")
+            ax.axhline(curves[f"before_{level}"].mean(), **{**STAGE_STYLES["before"],
+                       "label": "off-line design (before), mean"})
+            ax.axhline(curves[f"optimum_{level}"].mean(), **STAGE_STYLES["optimum"])
+            ax.axvline(BUDGET, color="0.5", lw=0.8)
+            ax.set_xlabel("passes through the actual plant (one per time step)")
+            ax.set_ylabel(label)
+        axes[0].text(BUDGET, 1.0, f" {BUDGET} passes (Case 1's budget)",
+                     transform=axes[0].get_xaxis_transform(), va="top", fontsize=8,
+                     color="0.4")
+        _target_line(axes[1], exit_mach_target)
+        axes[0].set_title(f"(a) 9-point mean cost J over {seeds} seeds (lower is better)")
+        axes[1].set_title(f"(b) exit Mach at (30 km, M 8) over {seeds} seeds")
+        handles, labels = axes[1].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
+        fig.suptitle("Cases 1-3 against two baselines on the same flight: line, mean over "
+                     "seeds; band, range over seeds")
+    return fig
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_run_arguments(parser)
+    parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
+
+
+def run(args) -> int:
+    curves = read_curves(parse_runs(args, METHODS))
+    save(baselines_figure(curves, args.exit_mach_target), args.out)
+    print(f"baselines: {curves.seed.nunique()} seeds, {curves.case.nunique()} methods "
+          f"-> {args.out}")
+    return 0

@@ -1,0 +1,97 @@
+# Baselines (`snakemake baselines`, outside `all` like `sweep`): two simpler uses of Case
+# 1's 750 passes through the actual plant, per seed of `seeds`, against Cases 1-3 of the
+# same seeds (seeds.smk): a model-based redesign (the off-line DP design redone on section
+# models refitted on-line) and a model-free policy search (SPSA). Each flies Case 1's
+# flight from the seed's off-line design; the table and the figure compare all five by
+# the gap to the optimum closed against the passes flown.
+
+include: "baselines_common.smk"
+
+wildcard_constraints:
+    method="|".join(BASELINE_METHODS),
+
+
+rule baseline:
+    message:
+        "Baseline {wildcards.method}, seed {wildcards.seed}: Case 1's flight, "
+        "{params.passes} passes through the actual plant"
+    input:
+        code=code("baselines.stage"),
+        design=lambda wildcards: seed_design(wildcards.seed),
+        optimum=rules.optimum.output.metrics,
+        # the seed's instance config (ancient: the params below track what it says)
+        config=ancient(seed_config_file("{seed}")),
+    output:
+        metrics=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/metrics.json",
+        flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/flight_log.csv",
+        networks=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/networks.pt",
+    params:
+        passes=lookup(dpath="baselines/passes", within=config),
+        values=lambda wildcards: {name: instance_config(wildcards.seed, MAIN_FACTOR)[name]
+                                  for name in BASELINE_SECTIONS},
+    resources:
+        cpus_per_task=1, mem_mb=1500, runtime=10,   # measured: 3 s (spsa), 13 s (model_based)
+    log:
+        "logs/baselines/seed{seed}/{method}.log",
+    benchmark:
+        "benchmarks/baselines/seed{seed}/{method}.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro baseline {wildcards.method} "
+        "--config {input.config} --design {input.design} "
+        "--optimum-dir $(dirname {input.optimum}) --out-dir $(dirname {output.metrics}) "
+        "> {log} 2>&1"
+
+
+
+
+rule baseline_table:
+    message:
+        "Baselines table: gap closed at 150, 300, 750 passes and exit Mach, Cases 1-3 and "
+        "the baselines over {params.seeds} seeds"
+    input:
+        code=code("baselines.compare"),
+        metrics=[f"{baseline_run_dir(s, m)}/metrics.json" for s, _, m in BASELINE_RUNS],
+    output:
+        runs=f"{BASELINES_DIR}/runs.csv",
+        csv=report("results/tables/baselines.csv", caption="../report/baselines_table.rst",
+                   category="Tables"),
+        markdown="results/tables/baselines.md",
+    params:
+        runs=lambda wildcards: baseline_run_arguments(),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+    localrule: True
+    log:
+        "logs/baselines/table.log",
+    shell:
+        "python -m mhd_repro baseline-table {params.runs} --exit-mach-target {params.target} "
+        "--runs-out {output.runs} --out-dir $(dirname {output.csv}) > {log} 2>&1"
+
+
+rule figure_baselines:
+    message:
+        "Figure: 9-point cost against passes, Cases 1-3 and the baselines over "
+        "{params.seeds} seeds"
+    input:
+        code=code("plots.baselines"),
+        metrics=rules.baseline_table.input.metrics,
+    output:
+        report("figures/baselines.png", caption="../report/baselines.rst",
+               category="On-line learning", subcategory="Baselines"),
+    params:
+        runs=lambda wildcards: baseline_run_arguments(),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+    localrule: True
+    log:
+        "logs/figures/baselines.log",
+    shell:
+        "python -m mhd_repro plot-baselines {params.runs} --exit-mach-target {params.target} "
+        "--out {output} > {log} 2>&1"
+
+
+rule baselines:
+    input:
+        rules.baseline_table.output,
+        rules.figure_baselines.output,
+    localrule: True
