@@ -1,5 +1,5 @@
 """The stages give the same bits on a CPU without AVX-512: the off-line design, the Q
-initialisation and one on-line case, run afresh in subprocesses under the AVX2 code paths
+initialisation, one on-line case and the two baselines, run afresh in subprocesses under the AVX2 code paths
 of every library, against the fresh native run of the workflow (``workflow_run.py``).
 
 The emulation variables make MKL, torch, numba and numpy take the code paths they take
@@ -26,13 +26,15 @@ AVX2_CODE_PATHS = {
                                 "AVX512_ICL,AVX512_SPR,X86_V4",
 }
 CASE = "simultaneous"
+BASELINES = ("model_based", "spsa")
 TIMINGS = {"seconds"}
 """Keys holding wall times, the only numbers allowed to differ."""
 
 
 @pytest.fixture(scope="module")
 def emulated(tmp_path_factory):
-    """(fresh native run, results of the design, Q init and one case under AVX2 paths)."""
+    """(fresh native run, results of the design, Q init, one case and the baselines under
+    AVX2 paths)."""
     fresh = workflow_run.fresh_run(tmp_path_factory)
     out = tmp_path_factory.mktemp("avx2")
     env = {**os.environ, **AVX2_CODE_PATHS, "PYTHONPATH": str(fresh.root / "src"),
@@ -44,6 +46,9 @@ def emulated(tmp_path_factory):
         ["online", CASE, "--design", out / "offline" / "design.pt",
          "--q-networks", out / "offline" / "q_networks.pt",
          "--optimum-dir", fresh.root / "results" / "offline", "--out-dir", out / CASE],
+        *[["baseline", method, "--design", out / "offline" / "design.pt",
+           "--optimum-dir", fresh.root / "results" / "offline", "--out-dir", out / method]
+          for method in BASELINES],
     ]
     for stage in stages:
         done = subprocess.run([sys.executable, "-m", "mhd_repro", *map(str, stage),
@@ -97,3 +102,15 @@ def test_online_results_are_bit_identical(emulated):
     for name in ("verification.csv", "flight_log.csv"):
         pd.testing.assert_frame_equal(pd.read_csv(out / CASE / name),
                                       pd.read_csv(native / name), check_exact=True)
+
+
+@pytest.mark.parametrize("method", BASELINES)
+def test_baseline_results_are_bit_identical(emulated, method):
+    fresh, out = emulated
+    native = fresh.root / "results" / "baselines" / "seed0" / method
+    assert (without_timings(json.loads((out / method / "metrics.json").read_text()))
+            == without_timings(json.loads((native / "metrics.json").read_text())))
+    pd.testing.assert_frame_equal(pd.read_csv(out / method / "flight_log.csv"),
+                                  pd.read_csv(native / "flight_log.csv"), check_exact=True)
+    assert all(torch.equal(a, b) for a, b in zip(tensors(native / "networks.pt"),
+                                                 tensors(out / method / "networks.pt")))

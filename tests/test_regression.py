@@ -28,6 +28,8 @@ CASES = ("simultaneous", "sequential", "bootstrapped")
 EXACT = {"atol": 0.0, "rtol": 0.0}
 STATISTICS = ["seeds", "mean", "sd", "min", "max", "main_seed", "pi_low", "pi_high"]
 """Columns of results/tables/seeds.csv pinned per (stage, measure)."""
+BASELINES = ["seeds", "mean", "sd", "min", "max"]
+"""Columns of results/tables/baselines.csv pinned per (method, metric)."""
 
 
 @pytest.fixture(scope="session")
@@ -51,7 +53,7 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
     """
     optimum = json.loads(read("results/offline/optimum.json"))
     design = json.loads(read("results/offline/design_metrics.json"))
-    out = {"optimum": {}, "mach": {}, "cost": {}, "gap": {}, "seeds": {}}
+    out = {"optimum": {}, "mach": {}, "cost": {}, "gap": {}, "seeds": {}, "baselines": {}}
     for kind in ("nominal", "actual"):
         plant = optimum["plants"][kind]
         out["optimum"][f"optimum_{kind}_exit_mach"] = [p["exit_mach"] for p in plant["points"]]
@@ -75,11 +77,14 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
     seeds = pd.read_csv(io.StringIO(read("results/tables/seeds.csv")))
     for row in seeds.itertuples():
         out["seeds"][f"{row.stage}_{row.measure}"] = [getattr(row, c) for c in STATISTICS]
+    baselines = pd.read_csv(io.StringIO(read("results/tables/baselines.csv")))
+    for row in baselines.itertuples():
+        out["baselines"][f"{row.method}_{row.metric}"] = [getattr(row, c) for c in BASELINES]
     return {group: {name: np.asarray(v, float) for name, v in values.items()}
             for group, values in out.items()}
 
 
-GROUPS = ("optimum", "mach", "cost", "gap", "seeds")
+GROUPS = ("optimum", "mach", "cost", "gap", "seeds", "baselines")
 
 
 @pytest.mark.parametrize("group", GROUPS)
@@ -150,9 +155,10 @@ def test_fresh_run_reproduces_the_committed_results(fresh):
 
 
 def test_fresh_per_seed_results_are_the_committed_ones(fresh):
-    """Every committed small result of every seed (metrics, histories) comes back bit for
-    bit; only wall times may differ."""
-    listed = subprocess.run(["git", "-C", str(fresh.root), "ls-files", "results/seeds"],
+    """Every committed small result of every seed (metrics, histories), the cases' and the
+    baselines', comes back bit for bit; only wall times may differ."""
+    listed = subprocess.run(["git", "-C", str(fresh.root), "ls-files", "results/seeds",
+                             "results/baselines"],
                             capture_output=True, text=True, check=True).stdout.split()
     if not listed:
         pytest.skip("results/seeds are not committed yet")
@@ -175,7 +181,7 @@ def without_timings(data):
     return data
 
 
-@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds"])
+@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "baselines"])
 def test_fresh_tables_match_the_committed_ones(fresh, table):
     text = fresh.committed(f"results/tables/{table}.csv")
     if text is None:
@@ -188,8 +194,8 @@ def test_fresh_tables_match_the_committed_ones(fresh, table):
 def test_every_figure_and_table_is_built(fresh):
     for name in ["fig4_case1_q", "fig5_case1_profiles", "fig6_case2_q", "fig7_case2_profiles",
                  "fig8_case3_q", "fig9_case3_profiles", "offline_design", "plant_validation",
-                 "learning_curves"]:
+                 "learning_curves", "baselines"]:
         assert (fresh.root / "figures" / f"{name}.png").stat().st_size > 20_000, name
-    for name in ["results", "table1_cost_weights", "seeds"]:
+    for name in ["results", "table1_cost_weights", "seeds", "baselines"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()

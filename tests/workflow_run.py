@@ -1,6 +1,7 @@
 """One fresh end-to-end run of the workflow per test session, shared by the regression
 and paper tests: a clean ``git clone`` of this repository, then ``snakemake -c2 all
---forceall`` there on the shipped config (about 3-4 minutes on 2 cores).
+baselines --forceall`` there on the shipped config (about 14 minutes on 2 cores: ten
+seeds' chains, then the baselines on their designs).
 
 ``--forceall`` because the clone carries the committed ``results/``: without it Snakemake
 would find them up to date and compute nothing. The clone's ``src`` goes first on
@@ -26,13 +27,13 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 REUSE = "MHD_REPRO_FRESH_RUN"
-TIMEOUT = 25 * 60
-"""s; the run itself takes about 3-4 minutes on 2 cores."""
+TIMEOUT = 30 * 60
+"""s; the run itself takes about 14 minutes on 2 cores."""
 
 
 @dataclass(frozen=True)
 class FreshRun:
-    """A finished run of ``snakemake -c2 all`` in a clean clone."""
+    """A finished run of ``snakemake -c2 all baselines`` in a clean clone."""
 
     root: Path
     """The clone; its ``results/`` are freshly computed."""
@@ -76,11 +77,12 @@ def _run_workflow(root: Path) -> FreshRun:
     log = root.parent / "fresh_run.log"
     start = time.perf_counter()
     with log.open("w") as out:
-        done = subprocess.run(["snakemake", "-c2", "all", "--forceall"], cwd=root, env=env,
+        done = subprocess.run(["snakemake", "-c2", "all", "baselines", "--forceall"],
+                              cwd=root, env=env,
                               stdout=out, stderr=subprocess.STDOUT, timeout=TIMEOUT)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
-        pytest.fail(f"snakemake -c2 all failed in the fresh clone {root}; last lines of "
+        pytest.fail(f"snakemake -c2 all baselines failed in the fresh clone {root}; last lines of "
                     f"{log}:\n" + "\n".join(log.read_text().splitlines()[-40:]))
     marker.write_text(f"{head_commit(root)} {seconds:.1f}")
     return FreshRun(root, seconds)

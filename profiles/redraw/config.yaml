@@ -14,3 +14,5 @@ allowed-rules:
   - tables
   - seed_statistics
   - claims
+  - baseline_table
+  - figure_baselines

@@ -1,34 +1,43 @@
 """Model-free baseline: SPSA on the controllers' weights from measured pass costs only.
 
 Simultaneous perturbation stochastic approximation (Spall 1998) on the trainable
-weights of all four controllers at once (4 x 105), each gradient estimate from a pair of
-consecutive passes of the flight: the same +-1 perturbation, added on one pass and
-subtracted on the next, in alternating order.
+weights of all four controllers at once (4 x 105 = 420), each gradient estimate from a
+quartet of consecutive passes of the flight with one +-1 perturbation: added, subtracted,
+subtracted, added.
 
-    for each pair of consecutive time steps (375 pairs, 750 passes):
-        draw Delta in {-1, +1}^n
-        fly one pass with theta + c_k Delta, the next with theta - c_k Delta
-            (order alternating from pair to pair)
-        if both passes flew the same leg (one altitude):
-            g = (J+ - J-) / (2 c_k) Delta                  (Delta_j = 1 / Delta_j)
-            theta <- theta - a_k g, its RMS log-alpha change limited to step_limit
+    for each leg of 25 passes (one altitude, Mach ramping):
+        for each of its 6 quartets of passes (the 25th flies the weights in force):
+            draw Delta in {-1, +1}^420
+            fly 4 passes with theta + c_k Delta, theta - c_k Delta, theta - c_k Delta,
+                theta + c_k Delta: costs J1..J4
+            g = ((J1 - J2) + (J4 - J3)) / (4 c_k) Delta          (1 / Delta_j = Delta_j)
+            theta <- theta - a_k g
+    a_k = a / (k + 1 + A)^0.602, c_k = c / (k + 1)^0.101 (Spall's gains)
+
+The verification every 30 passes sees the weights in force, never a perturbed pass.
+
+Why quartets: from one pass to the next the flight's Mach changes and the pass cost with
+it, by 0.12-0.15 per step on seed 0's design, more than a perturbation moves it (the pair
+difference has a spread of 0.085 at c = 0.01). In (+, -, -, +) a drift linear in the step
+cancels; a pair would carry it into every estimate.
 
 Why SPSA and not CMA-ES: every pass is at a different flight condition, and the pass
 cost moves more with the condition (tenths from one Mach step to the next, within a leg;
 more between legs' altitudes) than with the policy. CMA-ES ranks a population whose
 members were each flown at another condition, so the ranking would sort conditions, not
-candidates; SPSA's pair difference takes two passes one Mach step apart at one altitude,
-and the alternating order turns the flight's drift into zero-mean noise. The update is
+candidates; SPSA's differences take passes one Mach step apart at one altitude, with the
+drift cancelled. The update is
 Spall's few lines, written here so the passes, the verification and the seed stay the
 learner's (no library's own loop or global random state).
 """
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 
-from ..closed_loop import policy_log_alpha
 from ..levenberg_marquardt import flat_parameters, set_flat_parameters
 from ..online.common import Learner
 
@@ -61,22 +70,35 @@ SIGNS = np.array([1.0, -1.0, -1.0, 1.0])
 the pass cost linear in the step (the flight's Mach ramp) cancels."""
 
 
-def learn(learner: Learner) -> None:
-    s = learner.config.raw["baselines"]["spsa"]
-    leg = learner.settings["leg_steps"]
-    theta = weights(learner)
-    k = 0
-    while learner.step < learner.steps:
-        room = min(leg - learner.step % leg, learner.steps - learner.step)
-        if room < len(SIGNS):       # the leg's leftover passes fly the weights in force
+def search(theta: np.ndarray, passes: int, leg: int, evaluate: Callable, settings: dict,
+           rng: np.random.Generator) -> np.ndarray:
+    """SPSA over ``passes`` evaluations in legs of ``leg``; returns the final weights.
+
+    ``evaluate(in_force, flown)`` flies the next pass with weights ``flown`` while
+    ``in_force`` are the weights the search holds, and returns its cost. Quartets never
+    straddle a leg (a new altitude); a leg's leftover passes fly the weights in force.
+    """
+    k, done = 0, 0
+    while done < passes:
+        room = min(leg - done % leg, passes - done)
+        if room < len(SIGNS):
             for _ in range(room):
-                fly(learner, theta, theta)
+                evaluate(theta, theta)
+            done += room
             continue
-        a_k = s["a"] / (k + 1 + s["stability"]) ** s["alpha"]
-        c_k = s["c"] / (k + 1) ** s["gamma"]
-        delta = learner.rng.choice([-1.0, 1.0], size=theta.shape)
-        costs = np.array([fly(learner, theta, theta + sign * c_k * delta) for sign in SIGNS])
-        g = (SIGNS @ costs) / (4 * c_k) * delta
-        theta = theta - a_k * g
-        set_weights(learner, theta)
+        a_k = settings["a"] / (k + 1 + settings["stability"]) ** settings["alpha"]
+        c_k = settings["c"] / (k + 1) ** settings["gamma"]
+        delta = rng.choice([-1.0, 1.0], size=theta.shape)
+        costs = np.array([evaluate(theta, theta + sign * c_k * delta) for sign in SIGNS])
+        # SIGNS @ costs: two differences J(+) - J(-), each ~ 2 c_k (grad . delta)
+        theta = theta - a_k * (SIGNS @ costs) / (len(SIGNS) * c_k) * delta
+        done += len(SIGNS)
         k += 1
+    return theta
+
+
+def learn(learner: Learner) -> None:
+    theta = search(weights(learner), learner.steps, learner.settings["leg_steps"],
+                   lambda in_force, flown: fly(learner, in_force, flown),
+                   learner.config.raw["baselines"]["spsa"], learner.rng)
+    set_weights(learner, theta)

@@ -96,7 +96,8 @@ class Learner:
 
     def fly(self, explore: int | None = None, exploring: bool = True) -> tuple[Rollout, int]:
         """One episode at this step's flight condition, one section exploring (Eqs. 8-9);
-        ``exploring=False`` flies the controllers as they are (explored section -1)."""
+        ``exploring=False`` flies the controllers as they are, drawing nothing from the rng
+        (the flight log's explored section is then 0)."""
         self.verify_if_due()
         explored, offset = -1, None
         if exploring:

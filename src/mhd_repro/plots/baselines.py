@@ -17,12 +17,11 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
 
 from ..baselines.compare import BUDGET, LABELS, METHODS  # noqa: E402
 from ..sweeps import add_run_arguments, parse_runs  # noqa: E402
-from .learning import read_curves  # noqa: E402
-from .style import STAGE_STYLES, figure_style, save  # noqa: E402
+from .learning import design_and_optimum, mean_and_range, read_curves  # noqa: E402
+from .style import figure_style, save  # noqa: E402
 from .sweeps import CASE_COLOURS, _target_line  # noqa: E402
 
 COLOURS = {**CASE_COLOURS, "model_based": "tab:orange", "spsa": "tab:cyan"}
@@ -39,20 +38,10 @@ def baselines_figure(curves, exit_mach_target: float) -> plt.Figure:
         for ax, value, label in ((axes[0], "mean_cost", "9-point mean cost J (Eq. 3)"),
                                  (axes[1], "report_exit_mach", "exit Mach at (30 km, M 8)")):
             for method in METHODS:
-                part = curves[curves.case == method]
-                if part.empty:
-                    continue
-                by_pass = part.groupby("step")[value]
-                passes = np.array(sorted(part.step.unique()))
-                ax.plot(passes, by_pass.mean().loc[passes], color=COLOURS[method],
-                        ls=LINES.get(method, "-"), drawstyle="steps-post",
-                        label=f"{LABELS[method]}, mean")
-                ax.fill_between(passes, by_pass.min().loc[passes], by_pass.max().loc[passes],
-                                color=COLOURS[method], alpha=0.10, lw=0, step="post")
-            level = value.replace("report_", "")
-            ax.axhline(curves[f"before_{level}"].mean(), **{**STAGE_STYLES["before"],
-                       "label": "off-line design (before), mean"})
-            ax.axhline(curves[f"optimum_{level}"].mean(), **STAGE_STYLES["optimum"])
+                mean_and_range(ax, curves[curves.case == method], value, COLOURS[method],
+                               f"{LABELS[method]}, mean", ls=LINES.get(method, "-"),
+                               alpha=0.10)
+            design_and_optimum(ax, curves, value)
             ax.axvline(BUDGET, color="0.5", lw=0.8)
             ax.set_xlabel("passes through the actual plant (one per time step)")
             ax.set_ylabel(label)

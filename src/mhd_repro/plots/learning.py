@@ -44,6 +44,29 @@ def read_curves(runs: list[tuple[int, float, str, Path]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def mean_and_range(ax, part: pd.DataFrame, value: str, colour, label: str, ls: str = "-",
+                   alpha: float = 0.15) -> None:
+    """One method's curve of ``value`` against the step: the mean over seeds as a line,
+    the seeds' range shaded. The policy in force holds until the next verification, so
+    steps, not slopes. Nothing if ``part`` is empty."""
+    if part.empty:
+        return
+    by_step = part.groupby("step")[value]
+    steps = np.array(sorted(part.step.unique()))
+    ax.plot(steps, by_step.mean().loc[steps], color=colour, ls=ls, drawstyle="steps-post",
+            label=label)
+    ax.fill_between(steps, by_step.min().loc[steps], by_step.max().loc[steps], color=colour,
+                    alpha=alpha, lw=0, step="post")
+
+
+def design_and_optimum(ax, curves: pd.DataFrame, value: str) -> None:
+    """The off-line design's level (mean over seeds) and the optimum's, as lines."""
+    level = value.replace("report_", "")
+    ax.axhline(curves[f"before_{level}"].mean(), **{**STAGE_STYLES["before"],
+               "label": "off-line design (before), mean"})
+    ax.axhline(curves[f"optimum_{level}"].mean(), **STAGE_STYLES["optimum"])
+
+
 def learning_figure(curves: pd.DataFrame, exit_mach_target: float) -> plt.Figure:
     """The two-panel learning-curve figure (see the module docstring)."""
     seeds = curves.seed.nunique()
@@ -53,21 +76,10 @@ def learning_figure(curves: pd.DataFrame, exit_mach_target: float) -> plt.Figure
                                  (axes[1], "report_exit_mach",
                                   "exit Mach at (30 km, M 8)")):
             for case in CASES:
-                part = curves[curves.case == case]
-                if part.empty:
-                    continue
-                by_step = part.groupby("step")[value]
-                steps = np.array(sorted(part.step.unique()))
                 name, algorithm, *_ = case_title(case)
-                # the policy in force holds until the next verification: steps, not slopes
-                ax.plot(steps, by_step.mean().loc[steps], color=CASE_COLOURS[case],
-                        drawstyle="steps-post", label=f"{name} ({algorithm}), mean")
-                ax.fill_between(steps, by_step.min().loc[steps], by_step.max().loc[steps],
-                                color=CASE_COLOURS[case], alpha=0.15, lw=0, step="post")
-            level = value.replace("report_", "")
-            ax.axhline(curves[f"before_{level}"].mean(), **{**STAGE_STYLES["before"],
-                       "label": "off-line design (before), mean"})
-            ax.axhline(curves[f"optimum_{level}"].mean(), **STAGE_STYLES["optimum"])
+                mean_and_range(ax, curves[curves.case == case], value, CASE_COLOURS[case],
+                               f"{name} ({algorithm}), mean", alpha=0.15)
+            design_and_optimum(ax, curves, value)
             ax.set_xlabel(LABELS["step"])
             ax.set_ylabel(label)
         ax = axes[1]

@@ -1,0 +1,237 @@
+"""The baselines (issue 11): each one's pieces on small problems with known answers, the
+stage's determinism under a seed, the comparison table's arithmetic and the target's DAG.
+
+- The redesign, given exact transitions (actual plant = nominal model), brings a
+  deliberately detuned design back to the design's cost: the DP machinery it re-uses
+  works on-line.
+- SPSA finds the minimum of a smooth toy cost from noisy evaluations whose level drifts
+  with the pass, as the flight's does; its quartets never straddle a leg.
+"""
+
+import copy
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+import yaml
+from conftest import small_config
+
+from mhd_repro.baselines import compare, redesign, spsa
+from mhd_repro.config import DEFAULT_CONFIG
+from mhd_repro.offline import load_design
+from mhd_repro.online.common import Learner, case_rng
+from test_workflow import bare_clone, planned  # noqa: F401  (the module-scoped clone fixture)
+
+
+def _learner(config, controllers):
+    """A learner without Q networks flying Case 1's flight (one step: only checks)."""
+    return Learner(config, "model_based", controllers, [], math.inf,
+                   case_rng(config, "simultaneous"), 1)
+
+
+# --- the model-based redesign ------------------------------------------------------------
+def test_a_redesign_on_exact_transitions_recovers_the_design(small_offline):
+    """Actual plant = nominal model; the design's controllers detuned by +0.4 in every log
+    alpha lose 1.1 of 9-point cost. Two redesigns on exact transitions drawn around the
+    controllers in force bring it back to the design's cost (measured: -6.70 design, -5.60
+    detuned, -6.55 after one redesign, -6.70 after two)."""
+    _, design, _, _ = small_offline
+    config = small_config(**{"actual_plant.recombination_factor": 1.0,
+                             "baselines.redesign.states": 300})
+    controllers, values, predictors = load_design(config, design)
+    designed = _learner(config, copy.deepcopy(controllers)).initial["mean_cost"]
+    detuned = copy.deepcopy(controllers)
+    with torch.no_grad():
+        for c in detuned:
+            c.net[2].bias += 0.4
+    torch.set_num_threads(1)
+    learner = _learner(config, detuned)
+    lost = learner.initial["mean_cost"] - designed
+    assert lost > 0.5
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        exact = redesign.nominal_transitions(config, learner.controllers, rng, 300)
+        redesign.redesign(learner, predictors, values, {i: [exact[i]] for i in range(4)},
+                          None, rng)
+    assert learner.check_points()["mean_cost"] <= designed + 0.05 * lost
+
+
+def test_observed_transitions_are_the_passes_sections(small_offline):
+    """One pass gives each section's (w_i, log alpha_i, w_{i+1}, U_i without exit terms);
+    the sections' utilities plus the exit cost add up to the pass cost."""
+    _, design, _, _ = small_offline
+    config = small_config()
+    controllers, _, _ = load_design(config, design)
+    learner = _learner(config, copy.deepcopy(controllers))
+    episode, _ = learner.fly()
+    got = redesign.observed(learner.plant, episode)
+    assert sorted(got) == [0, 1, 2, 3]
+    for i, (w, z, w_next, u) in got.items():
+        np.testing.assert_array_equal(w, episode.states[:, i])
+        np.testing.assert_array_equal(z, episode.log_alpha[:, i])
+        np.testing.assert_array_equal(w_next, episode.states[:, i + 1])
+    exit_cost = episode.utility[0, 3] - got[3][3][0]
+    assert exit_cost != 0
+    total = sum(got[i][3][0] for i in range(4)) + exit_cost
+    assert total == pytest.approx(episode.cost[0], rel=1e-12)
+
+
+# --- SPSA ------------------------------------------------------------------------------
+SPSA = {"a": 0.1, "c": 0.05, "alpha": 0.602, "gamma": 0.101, "stability": 50}
+
+
+def _toy(drift: float, noise: float, seed: int = 0):
+    """A smooth cost |theta - theta*|^2 in 10 dimensions whose level drifts by ``drift``
+    per evaluation (resetting every leg of 25), with Gaussian noise: evaluate and log."""
+    rng = np.random.default_rng(seed)
+    optimum = rng.uniform(-1, 1, 10)
+    log = []
+
+    def evaluate(in_force, flown):
+        log.append((in_force.copy(), flown.copy()))
+        level = drift * (len(log) % 25)
+        return float(np.sum((flown - optimum) ** 2) + level + noise * rng.standard_normal())
+    return optimum, evaluate, log
+
+
+@pytest.mark.parametrize("drift", [0.0, 0.5])
+def test_spsa_finds_the_minimum_of_a_noisy_quadratic(drift):
+    """From theta = 0 (distance 2.0) to within 0.1 of the minimum in 3000 noisy
+    evaluations (measured 0.046), also when the level drifts by 0.5 per evaluation (10x
+    the noise): the (+, -, -, +) quartets cancel a linear drift exactly."""
+    optimum, evaluate, _ = _toy(drift, noise=0.05)
+    theta = spsa.search(np.zeros(10), 3000, 25, evaluate, SPSA, np.random.default_rng(1))
+    assert np.linalg.norm(optimum) > 2.0
+    assert np.linalg.norm(theta - optimum) < 0.1
+
+
+def test_spsa_pairs_would_not_cancel_the_drift(monkeypatch):
+    """The control of the test above: (+, -) pairs under the same drift end far off
+    (measured 0.73)."""
+    optimum, evaluate, _ = _toy(0.5, noise=0.05)
+    monkeypatch.setattr(spsa, "SIGNS", np.array([1.0, -1.0]))
+    theta = spsa.search(np.zeros(10), 3000, 25, evaluate, SPSA, np.random.default_rng(1))
+    assert np.linalg.norm(theta - optimum) > 0.5
+
+
+def test_spsa_quartets_stay_inside_a_leg_and_the_rest_fly_the_weights_in_force():
+    _, evaluate, log = _toy(0.0, noise=0.0)
+    spsa.search(np.zeros(10), 110, 25, evaluate, SPSA, np.random.default_rng(1))
+    assert len(log) == 110
+    perturbed = [not np.array_equal(in_force, flown) for in_force, flown in log]
+    expected = []
+    for n in (25, 25, 25, 25, 10):          # legs of 25; 110 passes end inside the fifth
+        expected += [True] * (n // 4 * 4) + [False] * (n % 4)
+    assert perturbed == expected
+    # within a quartet the weights in force do not move; +c, -c, -c, +c around them
+    for q in range(6):
+        (t0, f0), (t1, f1), (t2, f2), (t3, f3) = log[4 * q:4 * q + 4]
+        assert all(np.array_equal(t0, t) for t in (t1, t2, t3))
+        np.testing.assert_allclose(f0 - t0, -(f1 - t0))
+        np.testing.assert_allclose(f2, f1)
+        np.testing.assert_allclose(f3, f0)
+
+
+# --- the stage: determinism, outputs ----------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_config_file(tmp_path_factory):
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    data["baselines"]["passes"] = 60
+    data["baselines"]["redesign"].update(periods=2, states=200, fit_iterations=20,
+                                         design_iterations=20)
+    path = tmp_path_factory.mktemp("baselines") / "config.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _run(method, config_file, design, optimum_dir, out):
+    done = subprocess.run([sys.executable, "-m", "mhd_repro", "baseline", method,
+                           "--config", str(config_file), "--design", str(design),
+                           "--optimum-dir", str(optimum_dir), "--out-dir", str(out)],
+                          capture_output=True, text=True,
+                          env={**os.environ, "NUMBA_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    metrics.pop("seconds")
+    return metrics, (out / "flight_log.csv").read_text()
+
+
+@pytest.mark.parametrize("method", ["model_based", "spsa"])
+def test_same_seed_same_run(method, tiny_config_file, small_offline, tmp_path):
+    """Two runs of the stage on one seed: the same metrics and flight log, bit for bit;
+    the flight is Case 1's; the curve verifies every 30 passes."""
+    from mhd_repro.config import load_config
+    from mhd_repro.flight import flight
+    _, design, _, _ = small_offline
+    optimum_dir = DEFAULT_CONFIG.parents[1] / "results" / "offline"
+    a = _run(method, tiny_config_file, design, optimum_dir, tmp_path / "a")
+    b = _run(method, tiny_config_file, design, optimum_dir, tmp_path / "b")
+    assert a == b
+    metrics, log = a
+    assert metrics["case"] == method and metrics["steps"] == 60
+    assert [p["step"] for p in metrics["curve"]] == [0, 30, 60]
+    flown = pd.read_csv(tmp_path / "a" / "flight_log.csv")
+    config = load_config(tiny_config_file)
+    case1 = flight(config, 60, case_rng(config, "simultaneous"))
+    np.testing.assert_array_equal(flown.altitude_km, case1.altitude_km)
+    np.testing.assert_array_equal(flown.mach, case1.mach)
+
+
+def test_the_stage_refuses_a_config_without_baselines(tmp_path, small_offline):
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    del data["baselines"]
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(data))
+    _, design, _, _ = small_offline
+    done = subprocess.run([sys.executable, "-m", "mhd_repro", "baseline", "spsa", "--config",
+                           str(path), "--design", str(design), "--optimum-dir", "results/offline"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and "no 'baselines' section" in done.stderr
+
+
+# --- the comparison ---------------------------------------------------------------------
+def _metrics(method, seed, costs, exit_mach):
+    """metrics.json of a run whose curve has the given 9-point costs every 150 passes."""
+    return {"case": method, "seed": seed, "steps": 150 * (len(costs) - 1),
+            "before": {"mean_cost": costs[0]}, "optimum": {"mean_cost": -2.0},
+            "curve": [{"step": 150 * k, "mean_cost": c, "report_exit_mach": exit_mach}
+                      for k, c in enumerate(costs)]}
+
+
+def test_gap_closed_is_read_from_the_curve_at_the_passes(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps(
+        _metrics("spsa", 3, [0.0, -1.0, -1.5, -1.5, -1.6, -1.8], 1.52)))
+    row = compare.read_run(3, "spsa", run)
+    assert row["gap_closed_150"] == pytest.approx(0.5)
+    assert row["gap_closed_300"] == pytest.approx(0.75)
+    assert row["gap_closed_750"] == pytest.approx(0.9)
+    assert row["exit_mach_750"] == 1.52
+    (run / "metrics.json").write_text(json.dumps(_metrics("spsa", 3, [0.0, -1.0], 1.5)))
+    with pytest.raises(ValueError, match="no point at 300 passes"):
+        compare.read_run(3, "spsa", run)
+
+
+def test_summary_is_mean_and_sample_sd_over_seeds():
+    runs = pd.DataFrame([{"method": "spsa", "seed": s, "gap_closed_150": g,
+                          "gap_closed_300": g, "gap_closed_750": g, "exit_mach_750": 1.5}
+                         for s, g in enumerate([0.2, 0.4, 0.6])])
+    row = compare.summarise(runs).set_index("metric").loc["gap_closed_150"]
+    assert (row["mean"], row.sd, row["min"], row["max"]) == pytest.approx((0.4, 0.2, 0.2, 0.6))
+
+
+# --- the target -------------------------------------------------------------------------
+def test_baselines_target_runs_both_methods_per_seed_outside_all(bare_clone):  # noqa: F811
+    seeds = len(yaml.safe_load(DEFAULT_CONFIG.read_text())["seeds"])
+    jobs = planned(bare_clone, "baselines", force=True)
+    assert jobs["baseline"] == 2 * seeds
+    assert jobs["baseline_table"] == 1 and jobs["figure_baselines"] == 1
+    assert jobs["online"] + jobs["seed_online"] == 3 * seeds    # Cases 1-3 of every seed
+    assert "baseline" not in planned(bare_clone, "all", force=True)
