@@ -116,9 +116,9 @@ baselines:                     # `snakemake baselines` (our addition): simpler u
     periods: 5                 # a redesign after each 150 passes
     nominal_weight: 0.0        # share of the predictor fit's loss on nominal transitions (0: the nominal data enter as the warm start only; measured, see the module)
     nominal_samples: 1000      # nominal transitions per section, drawn only if nominal_weight > 0
-    states: 1000               # envelope inlets flown through the refitted predictors to design on
-    fit_iterations: 100        # warm-started L-BFGS iterations of each predictor and V* refit
-    design_iterations: 100     # L-BFGS iterations of each controller redesign
+    states: 500                # envelope inlets flown through the refitted predictors to design on
+    fit_iterations: 60         # warm-started L-BFGS iterations of each predictor and V* refit
+    design_iterations: 60      # L-BFGS iterations of each controller redesign (500/60/60 against 1000/100/100: 6 s a run, not 14-16; gap closed at 150/300/750 passes on seeds 0-1 within 0.04)
     trust_radius: 0.2          # log alpha kept within this of the controller in force (per basis weight)
   spsa:                        # model-free: SPSA on the controllers' 420 weights, quartets of passes (baselines/spsa.py)
     a: 0.03                    # gain a_k = a / (k + 1 + stability)^alpha (seed 0: 0.01 -> 76%, 0.03 -> 87%, 0.06 -> 84%, 0.12 -> 73% of the gap)

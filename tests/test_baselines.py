@@ -62,6 +62,26 @@ def test_a_redesign_on_exact_transitions_recovers_the_design(small_offline):
     assert learner.check_points()["mean_cost"] <= designed + 0.05 * lost
 
 
+def test_the_nominal_share_of_the_loss_pulls_the_fit_towards_the_nominal_data(small_offline):
+    """Actual and nominal transitions at the same inputs whose utilities differ by delta:
+    with a share w of the loss on the nominal ones the refitted predictor's utility sits
+    w x delta from the actual one (the least-squares compromise), 0 with no nominal data."""
+    _, design, _, _ = small_offline
+    config = small_config()
+    controllers, _, predictors = load_design(config, design)
+    torch.set_num_threads(1)
+    actual = redesign.nominal_transitions(config, controllers, np.random.default_rng(2), 200)[2]
+    delta = 0.3
+    shifted = (*actual[:3], actual[3] + delta)
+    for share, nominal in ((0.0, None), (0.25, shifted)):
+        predictor = copy.deepcopy(predictors[2])
+        redesign.refit_predictor(predictor, actual, nominal, share, 200)
+        with torch.no_grad():
+            _, u = predictor(torch.as_tensor(actual[0]), torch.as_tensor(actual[1]))
+        offset = float(np.mean(u.numpy() - actual[3]))
+        assert offset == pytest.approx(share * delta, abs=0.01 * delta)
+
+
 def test_observed_transitions_are_the_passes_sections(small_offline):
     """One pass gives each section's (w_i, log alpha_i, w_{i+1}, U_i without exit terms);
     the sections' utilities plus the exit cost add up to the pass cost."""

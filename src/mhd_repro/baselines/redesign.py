@@ -5,7 +5,8 @@ plant's observations: Case 1's flight with Case 1's exploration (the same random
 so the same altitudes and the same draws), and every 150 passes the section predictors
 are refitted and the DP design is redone backwards on them.
 
-    draw nominal transitions of each section around the design (once; no actual passes)
+    if nominal_weight > 0: draw nominal transitions of each section around the design
+        (once, on the nominal model: no actual passes)
     for each of the 5 periods:
         fly 150 passes, one section (chosen uniformly) exploring          (Eqs. 8-9)
         store each section's transition (w_i, log alpha_i) -> (w_{i+1}, U_i)
@@ -16,7 +17,7 @@ are refitted and the DP design is redone backwards on them.
         for i = 4..1 (V*(5) = the exit cost):
             redesign controller i: minimise predicted U_i + V*(i+1)(w_{i+1}), within
                 ``trust_radius`` of the controller in force
-            refit V*(i) to the cost-to-go that controllers i..4 reach on the predictors
+            (i > 1) refit V*(i) to the cost-to-go controllers i..4 reach on the predictors
 
 How the nominal data are weighted: through the warm start, not the loss. Each refit
 starts from the predictor in force (at first the off-line design's, fitted on nominal
