@@ -310,7 +310,8 @@ def test_an_instance_config_changes_only_the_seed_and_the_model_error(dag_copy):
 def test_what_reruns_a_finished_sweep(tmp_path):
     """On a sweep whose compute outputs are recorded as done (``--touch``): a seed added
     to the config runs that seed only, an edit of the on-line code reruns every on-line
-    run and no design, an edit of the design reruns everything."""
+    run and no design, an edit of the design reruns everything, an edit of the config's
+    `online` section reruns every on-line run at once and no design."""
     root = workflow_copy(tmp_path / "repo")
     data = shipped_config()
     data["sweep"] = {"seeds": [0, 1], "recombination_factors": [1.6]}
@@ -348,6 +349,17 @@ def test_what_reruns_a_finished_sweep(tmp_path):
             path.write_text(original)
         assert {rule: jobs.get(rule) for rule in expected} == expected, jobs
         assert "sweep_optimum" not in jobs and "optimum" not in jobs
+
+    # An edit of a config section reruns every run that tracks it, in one invocation:
+    # the instance configs are refreshed as the workflow is read, not by a config job
+    # (a needrun config job masked the per-seed runs, which reran one invocation late).
+    data["online"]["window"] = 31
+    write_config(root, data, "config.yaml")
+    jobs = planned(root, *online)
+    assert (jobs.get("online"), jobs.get("seed_online")) == (3, 3), jobs
+    assert not {"seed_config", "offline_design", "seed_offline_design"} & set(jobs), jobs
+    instance = yaml.safe_load((root / "results/seeds/configs/seed1.yaml").read_text())
+    assert instance["online"]["window"] == 31
 
 
 def tiny_config(seeds: list[int], factors: list[float]) -> dict:

@@ -3,6 +3,8 @@
 # apart from the rules, as `snakemake --lint` asks.
 
 import copy
+import os
+import re
 
 
 def factor_label(factor):
@@ -36,12 +38,37 @@ def instance_config(seed, factor):
     return data
 
 
-def write_instance_config(data, path, log):
-    """Write one instance's config file, checked by the package as a stage will read it."""
+def write_instance_config(data, path, log=None):
+    """Write one instance's config file, checked by the package as a stage will read it
+    (through a temporary file: a job reading it never sees half of it)."""
     from_mapping(data)
-    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
-    Path(log).write_text(f"{path}: seed {data['seed']}, recombination factor "
-                         f"{data['actual_plant']['recombination_factor']}\n")
+    path = Path(path)
+    part = path.with_name(f".{path.name}.{os.getpid()}")
+    part.write_text(yaml.safe_dump(data, sort_keys=False))
+    os.replace(part, path)
+    if log is not None:
+        Path(log).write_text(f"{path}: seed {data['seed']}, recombination factor "
+                             f"{data['actual_plant']['recombination_factor']}\n")
+
+
+def refresh_instance_configs(pattern, parse):
+    """Rewrite, as the workflow is read, every existing instance config file matching
+    `pattern` whose content is no longer the experiment's config for its (seed, factor) =
+    parse(match).
+
+    Why not by the config rules: a needrun job masks its descendants' own rerun checks,
+    and Snakemake then skips a descendant whose only link to it is an ancient() input.
+    If the config rule reran on a config edit, a job tracking the edited section by
+    params would rerun one invocation late. The config rules therefore only create
+    missing files; the jobs reading them rerun on their own params.
+    """
+    for path in sorted(Path().glob(pattern)):
+        match = re.fullmatch(r".*seed(\d+)(?:_beta([\d.]+))?\.yaml", path.name)
+        if match is None:
+            continue
+        data = instance_config(*parse(match))
+        if yaml.safe_load(path.read_text()) != data:
+            write_instance_config(data, path)
 
 
 def instance_sections(rule, seed, factor):

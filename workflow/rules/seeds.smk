@@ -11,18 +11,22 @@
 include: "instances.smk"
 
 
+# Existing instance configs are brought up to date as the workflow is read; the rule
+# only creates missing ones (see refresh_instance_configs for why).
+refresh_instance_configs(f"{SEEDS_DIR}/configs/seed*.yaml",
+                         lambda match: (match.group(1), MAIN_FACTOR))
+
+
 rule seed_config:
     message:
         "Seed config: seed {wildcards.seed}, the experiment's model error"
     output:
         f"{SEEDS_DIR}/configs/seed{{seed}}.yaml",
-    params:
-        values=lambda wildcards: instance_config(wildcards.seed, MAIN_FACTOR),
     localrule: True
     log:
         "logs/seeds/configs/seed{seed}.log",
     run:
-        write_instance_config(params.values, output[0], log[0])
+        write_instance_config(instance_config(wildcards.seed, MAIN_FACTOR), output[0], log[0])
 
 
 # Like the sweep's, these rules track the config by params: the instance file is

@@ -20,18 +20,23 @@
 include: "sweep_common.smk"
 
 
+# Existing instance configs are brought up to date as the workflow is read; the rule
+# only creates missing ones (see refresh_instance_configs in instances.smk for why).
+refresh_instance_configs(f"{SWEEP_DIR}/configs/seed*_beta*.yaml",
+                         lambda match: (match.group(1), match.group(2)))
+
+
 rule sweep_config:
     message:
         "Sweep config: seed {wildcards.seed}, recombination factor {wildcards.factor}"
     output:
         f"{SWEEP_DIR}/configs/seed{{seed}}_beta{{factor}}.yaml",
-    params:
-        values=lambda wildcards: instance_config(wildcards.seed, wildcards.factor),
     localrule: True
     log:
         "logs/sweeps/configs/seed{seed}_beta{factor}.log",
     run:
-        write_instance_config(params.values, output[0], log[0])
+        write_instance_config(instance_config(wildcards.seed, wildcards.factor), output[0],
+                              log[0])
 
 
 # The rules below track the config by params, as the main rules do: the instance file is
