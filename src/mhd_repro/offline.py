@@ -109,6 +109,21 @@ def section_integral(plant: Plant, index: int, w_next: np.ndarray, utility: np.n
     return utility - plant.exit_cost(mach_number(w_next, plant.gamma), np.full(len(w_next), np.nan))
 
 
+Transitions = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""A section's samples: (w_i (n, 4), log alpha_i (n, N), w_{i+1} (n, 4), U_i without the
+exit terms (n,))."""
+
+
+def section_transitions(plant: Plant, index: int, controller: Controller, w: np.ndarray,
+                        log_alpha: np.ndarray) -> Transitions:
+    """Section ``index`` flown from states w with log alpha (n, N); the passes that did
+    not choke, as a predictor's training samples."""
+    w_next, u, choked, _ = plant.section(w, section_currents(controller, log_alpha), index)
+    keep = ~choked
+    return (w[keep], log_alpha[keep], w_next[keep],
+            section_integral(plant, index, w_next[keep], u[keep]))
+
+
 def fly_fixed(plant: Plant, inlet: np.ndarray, log_alpha: np.ndarray) -> np.ndarray:
     """States (n, sensors, 4) of passes flown with given log alpha (n, sections, N)."""
     basis = gaussian_basis(plant.config.groups_per_section).numpy()
@@ -244,10 +259,7 @@ def design_rounds(plant: Plant, i: int, w: np.ndarray, controller: Controller,
     data = None
     for rnd in range(settings["design_rounds"]):
         z = centre + spread * rng.standard_normal(centre.shape)
-        w_next, u, choked, _ = plant.section(w, section_currents(controller, z), i)
-        keep = ~choked
-        new = (w[keep], z[keep], w_next[keep],
-               section_integral(plant, i, w_next[keep], u[keep]))
+        new = section_transitions(plant, i, controller, w, z)
         data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
         fit = fit_predictor(predictor, *data, settings, gen,
                             refit_statistics=(refit_statistics and rnd == 0),

@@ -34,16 +34,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..closed_loop import policy_log_alpha, rollout, section_currents
+from ..closed_loop import policy_log_alpha, rollout
 from ..fitting import minimise
 from ..networks import SectionPredictor, ValueNetwork, state_features, tensor as t
-from ..offline import design_controller, exit_cost_torch, sample_inlets, section_integral
+from ..offline import (Transitions, design_controller, exit_cost_torch, sample_inlets,
+                       section_integral, section_transitions)
 from ..online.common import Learner
 from ..plant import Plant
-
-Transitions = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-"""(w_i (n, 4), log alpha_i (n, N), w_{i+1} (n, 4), U_i without exit terms (n,))."""
-
 
 # --- data -------------------------------------------------------------------------------
 def observed(plant: Plant, episode) -> dict[int, Transitions]:
@@ -70,10 +67,7 @@ def nominal_transitions(config, controllers, rng: np.random.Generator, n: int
     for i, controller in enumerate(controllers):
         w = states[np.all(np.isfinite(states[:, i]), axis=1), i]
         z = policy_log_alpha(controller, w) + sigma * rng.standard_normal((len(w), shape[2]))
-        w_next, u, choked, _ = plant.section(w, section_currents(controller, z), i)
-        keep = ~choked
-        out[i] = (w[keep], z[keep], w_next[keep],
-                  section_integral(plant, i, w_next[keep], u[keep]))
+        out[i] = section_transitions(plant, i, controller, w, z)
     return out
 
 

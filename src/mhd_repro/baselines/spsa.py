@@ -42,16 +42,18 @@ from ..levenberg_marquardt import flat_parameters, set_flat_parameters
 from ..online.common import Learner
 
 
+def controller_nets(learner: Learner) -> torch.nn.ModuleList:
+    """The four controllers' trainable layers as one module (the same objects)."""
+    return torch.nn.ModuleList([c.net for c in learner.controllers])
+
+
 def weights(learner: Learner) -> np.ndarray:
     """All controllers' trainable weights, one vector (numpy float64)."""
-    return np.concatenate([flat_parameters(c.net).numpy() for c in learner.controllers])
+    return flat_parameters(controller_nets(learner)).numpy()
 
 
 def set_weights(learner: Learner, theta: np.ndarray) -> None:
-    sizes = np.cumsum([0] + [sum(p.numel() for p in c.net.parameters())
-                             for c in learner.controllers])
-    for c, lo, hi in zip(learner.controllers, sizes[:-1], sizes[1:]):
-        set_flat_parameters(c.net, torch.as_tensor(theta[lo:hi]))
+    set_flat_parameters(controller_nets(learner), torch.as_tensor(theta))
 
 
 def fly(learner: Learner, theta: np.ndarray, flown: np.ndarray) -> float:
@@ -61,7 +63,6 @@ def fly(learner: Learner, theta: np.ndarray, flown: np.ndarray) -> float:
     learner.verify_if_due()
     set_weights(learner, flown)
     episode, _ = learner.fly(exploring=False)
-    set_weights(learner, theta)
     return float(episode.cost[0])
 
 
