@@ -71,6 +71,35 @@ def test_every_claim_holds_on_histories_built_to_hold(runs):
         assert holds, (claim.key, numbers)
 
 
+def test_period_tracking_reads_each_periods_first_and_last_verification(runs):
+    """A period runs from an improvement's step (its first verification sees the new
+    policy) to the verification before the next: errors 0.3 and 0.3 x (1 - 120/150)."""
+    numbers, holds = claims.period_tracking(runs)
+    assert holds and numbers["periods closer"] == "5/5"
+    assert numbers["error at period start"] == pytest.approx(0.3)
+    assert numbers["error at period end"] == pytest.approx(0.06)
+
+
+def _one_period_not_closer(run: claims.Run, period: int, excess: float) -> claims.Run:
+    """Case 1 with the network at the end of one period (step 150k + 120) as far from the
+    actual average Q as at its start (excess 0) or farther; the other periods unchanged."""
+    v = run.verification.copy()
+    start, end = v.step == 150 * period, v.step == 150 * period + 120
+    v.loc[end, "network_q"] = v.loc[start, "network_q"].to_numpy() + excess
+    return claims.Run(run.metrics, v)
+
+
+@pytest.mark.parametrize("excess", [0.0, 0.1], ids=["as-far", "farther"])
+@pytest.mark.parametrize("period", range(5))
+def test_period_tracking_fails_if_one_period_does_not_get_closer(runs, period, excess):
+    """Claim (i) is "every period": one period whose error does not shrink (strictly)
+    fails it, however well the other four track."""
+    run = _one_period_not_closer(runs["simultaneous"], period, excess)
+    numbers, holds = claims.period_tracking({"simultaneous": run})
+    assert numbers["periods closer"] == "4/5"
+    assert not holds
+
+
 def test_period_tracking_fails_if_the_network_drifts_away(runs):
     case1 = runs["simultaneous"]
     v = case1.verification.copy()
@@ -126,6 +155,201 @@ def test_case3_faster_compares_its_final_cost_with_case2s(runs):
     metrics["after"]["mean_cost"] = -6.0
     assert not claims.case3_faster({**runs, "bootstrapped": claims.Run(
         metrics, runs["bootstrapped"].verification)})[1]
+
+
+PAPER_CHANGES = {1: (0.1, -0.01, -0.01, -0.01, -0.01),
+                 **{s: (-0.1, 0.01, 0.01, 0.01, 0.01) for s in (2, 3, 4)}}
+"""Fig. 4's shape as the change of each sensor's actual average Q at the 5 improvements."""
+
+
+def case1_with_changes(metrics, **changed) -> dict[str, claims.Run]:
+    """Case 1 whose actual average Q changes by PAPER_CHANGES at each improvement, except
+    ``changed`` (``s2=(...)``: sensor 2's five changes). A change of 0 repeats the value
+    exactly, so a tie is a tie."""
+    changes = {**PAPER_CHANGES, **{int(k[1:]): v for k, v in changed.items()}}
+
+    def actual(step, sensor, policy):
+        return -1.6 * (5 - sensor) + sum(changes[sensor][:policy])
+    return {"simultaneous": claims.Run(metrics, verification(metrics, actual, converging(actual)))}
+
+
+def test_fig4_claims_hold_on_the_paper_shape_and_on_a_net_rise(runs):
+    """(iii) asks for a net rise after the first improvement, not a rise at each one."""
+    metrics = runs["simultaneous"].metrics
+    run = case1_with_changes(metrics)
+    assert claims.sensor1_first_rise(run)[1] and claims.downstream_fall_then_rise(run)[1]
+    run = case1_with_changes(metrics, s3=(-0.1, 0.03, -0.01, 0.01, -0.01))
+    numbers, holds = claims.downstream_fall_then_rise(run)
+    assert holds       # sensor 3 nets +0.02, sensors 2 and 4 +0.04
+    assert numbers["net change after it (mean of 2-4)"] == pytest.approx((0.04 + 0.02 + 0.04) / 3)
+
+
+@pytest.mark.parametrize("value", [0.0, 0.01], ids=["no-change", "wrong-sign"])
+@pytest.mark.parametrize("improvement", range(5))
+def test_sensor1_claim_fails_on_one_wrong_change(runs, improvement, value):
+    """(ii): a rise (> 0) at the first improvement and a fall (< 0) at each of the next
+    four; one of the five not changing, or changing the wrong way, fails it."""
+    changes = list(PAPER_CHANGES[1])
+    changes[improvement] = -value if improvement == 0 else value
+    run = case1_with_changes(runs["simultaneous"].metrics, s1=tuple(changes))
+    numbers, holds = claims.sensor1_first_rise(run)
+    assert not holds, numbers
+    assert numbers["falls at the later ones"] == ("4/4" if improvement == 0 else "3/4")
+    assert claims.downstream_fall_then_rise(run)[1]        # sensors 2-4 untouched
+
+
+@pytest.mark.parametrize("value", [0.0, 0.01], ids=["no-change", "wrong-sign"])
+@pytest.mark.parametrize("part", ["first", "later"])
+@pytest.mark.parametrize("sensor", [2, 3, 4])
+def test_downstream_claim_fails_on_one_sensor(runs, sensor, part, value):
+    """(iii): each of sensors 2-4 falls (< 0) at the first improvement and rises (net > 0)
+    over the next four; one sensor not doing one of them fails it."""
+    changes = (value, *PAPER_CHANGES[sensor][1:]) if part == "first" else (
+        PAPER_CHANGES[sensor][0], -value, 0.0, 0.0, 0.0)
+    run = case1_with_changes(runs["simultaneous"].metrics, **{f"s{sensor}": changes})
+    numbers, holds = claims.downstream_fall_then_rise(run)
+    assert not holds, numbers
+    assert claims.sensor1_first_rise(run)[1]               # sensor 1 untouched
+
+
+def frozen_run(run: claims.Run, at_freeze=0.01, frozen=0.3, at_last=None) -> claims.Run:
+    """``run``'s case with the network's error (abs(network - actual), all the claims read)
+    ``at_freeze`` up to a sensor's last improvement, ``frozen`` after it and ``at_last``
+    (default ``at_freeze``) at its step. Each may be a dict sensor -> error (0 if absent)."""
+    last = {s: max(run.improvement_steps(s)) for s in (1, 2, 3, 4)}
+    pick = lambda e, s: e.get(s, 0.0) if isinstance(e, dict) else e    # noqa: E731
+    at_last = at_freeze if at_last is None else at_last
+    v = run.verification.copy()
+    v["actual_q"] = 0.0
+    v["network_q"] = [pick(frozen, se) if st > last[se] else pick(at_last, se)
+                      if st == last[se] else pick(at_freeze, se)
+                      for st, se in zip(v.step, v.sensor)]
+    return claims.Run(run.metrics, v)
+
+
+def test_frozen_errors_read_either_side_of_the_last_improvement(runs):
+    """The error when frozen is the last verification before the sensor's last improvement,
+    the error while frozen the mean of those after it; the one at its step (already the
+    improved policy) is neither."""
+    run = frozen_run(runs["sequential"], at_freeze=0.01, frozen=0.25, at_last=0.5)
+    at_freeze, frozen = claims.frozen_errors(run)
+    assert at_freeze.tolist() == [0.01] * 3 and frozen.tolist() == [0.25] * 3
+
+
+@pytest.mark.parametrize("at_freeze, frozen, holds", [
+    (0.01, 0.3, True),
+    (0.375, 0.25, False),      # past the limit, but below the error it had when frozen
+    (0.25, 0.25, False),       # no growth at all
+    (0.01, 0.08, False),       # grown, but it still tracks (at most TRACKING_LIMIT)
+    ({2: 0.0, 3: 0.0, 4: 0.375}, {2: 0.25, 3: 0.25, 4: 0.25}, True),    # on the mean of 2-4
+])
+def test_case2_separates_needs_growth_past_both(runs, at_freeze, frozen, holds):
+    """(iv): the mean error while frozen grows past the error when frozen AND past
+    TRACKING_LIMIT (strictly); each alone is not enough."""
+    run = frozen_run(runs["sequential"], at_freeze, frozen)
+    numbers, held = claims.case2_separates({**runs, "sequential": run})
+    assert held == holds, numbers
+
+
+def test_case2_separates_fails_at_exactly_the_limit(runs, monkeypatch):
+    """(iv) grows *past* TRACKING_LIMIT: a mean error equal to it fails. (0.1 cannot be the
+    float mean of three errors, so the limit is set to 0.125 here.)"""
+    monkeypatch.setattr(claims, "TRACKING_LIMIT", 0.125)
+    run = frozen_run(runs["sequential"], at_freeze=0.0, frozen=0.125)
+    numbers, holds = claims.case2_separates({**runs, "sequential": run})
+    assert numbers["error while frozen (mean of 2-4)"] == 0.125
+    assert not holds
+    run = frozen_run(runs["sequential"], at_freeze=0.0, frozen=0.1875)
+    assert claims.case2_separates({**runs, "sequential": run})[1]
+
+
+@pytest.mark.parametrize("error, holds", [(0.1, True), (0.125, False)],
+                         ids=["at-the-limit", "past-it"])
+@pytest.mark.parametrize("sensor", [2, 3, 4])
+def test_case3_tracks_needs_every_sensor_within_the_limit(runs, sensor, error, holds):
+    """(v): at most TRACKING_LIMIT at every downstream sensor (the limit itself tracks);
+    one sensor past it fails, though the mean stays far below Case 2's."""
+    run = frozen_run(runs["bootstrapped"], frozen={2: 0.02, 3: 0.02, 4: 0.02, sensor: error})
+    numbers, held = claims.case3_tracks({**runs, "bootstrapped": run})
+    assert numbers[f"Case 3 error while frozen, sensor {sensor}"] == error
+    assert numbers["Case 2 error while frozen (mean of 2-4)"] == pytest.approx(0.3)
+    assert held == holds, numbers
+
+
+@pytest.mark.parametrize("case2_error", [0.01, 0.02], ids=["below", "equal"])
+def test_case3_tracks_needs_a_mean_below_case2s(runs, case2_error):
+    """(v): Case 3 within the limit everywhere but not (strictly) below Case 2 on the mean
+    fails: Case 2 tracking as well or better means there is nothing to tell apart."""
+    case3 = frozen_run(runs["bootstrapped"], frozen=0.02)
+    case2 = frozen_run(runs["bootstrapped"], frozen=case2_error)   # same schedule: a tie is exact
+    numbers, holds = claims.case3_tracks({**runs, "bootstrapped": case3, "sequential": case2})
+    assert numbers["Case 3 error while frozen, sensor 2"] == 0.02
+    assert not holds, numbers
+
+
+def with_profiles(runs, quantity, before, after) -> dict[str, claims.Run]:
+    """``runs`` whose report-point ``quantity`` profile is the constant ``before`` before
+    learning and ``after[i]`` after it in case i; the other quantity as in ``runs``."""
+    out = {}
+    for case, value in zip(CASE_KEYS, after):
+        metrics = json.loads(json.dumps(runs[case].metrics))
+        profiles = metrics["report_point"]["profiles"]
+        n = len(profiles["before"][quantity])
+        profiles["before"][quantity] = [before] * n
+        profiles["after"][quantity] = [value] * n
+        out[case] = claims.Run(metrics, runs[case].verification)
+    return out
+
+
+SIMILAR = {"mach": (1.75, (1.5, 1.5, 1.5)), "current": (12.0, (18.0, 18.0, 18.0))}
+"""Constant profiles for which learning moved every case to the same place."""
+
+
+@pytest.mark.parametrize("quantity", ["mach", "current"])
+@pytest.mark.parametrize("after, holds", [
+    ("similar", True),
+    ("apart", False),        # one case ends as far from the others as learning moved
+    ("tie", False),          # between cases exactly 0.5 x the change learning made
+])
+def test_similar_solutions_needs_both_quantities(runs, quantity, after, holds):
+    """(vi) holds for Mach AND current: one of them not similar (difference between the
+    cases not strictly below half of what learning changed) fails it, the other kept."""
+    before, similar = SIMILAR[quantity]
+    d = similar[0] - before               # what learning changed
+    shapes = {"similar": similar, "apart": (before + d, before + d, before + 3 * d),
+              "tie": (before + d, before + d, before + 2 * d)}
+    base = runs
+    for q, (b, a) in SIMILAR.items():     # both quantities similar to start from
+        base = with_profiles(base, q, b, a)
+    numbers, held = claims.similar_solutions(with_profiles(base, quantity, before,
+                                                           shapes[after]))
+    unit = "" if quantity == "mach" else " A/m^2"
+    between = numbers[f"RMS {quantity} between cases{unit}"]
+    learned = numbers[f"RMS {quantity} change by learning{unit}"]
+    if after == "tie":
+        assert between == claims.SIMILAR_FRACTION * learned      # exactly at the boundary
+    assert held == holds, numbers
+
+
+def test_case3_faster_holds_at_equal_cost(runs):
+    """(vii) "at most Case 2's final": the same 9-point cost after fewer steps holds."""
+    metrics = json.loads(json.dumps(runs["bootstrapped"].metrics))
+    metrics["after"]["mean_cost"] = runs["sequential"].metrics["after"]["mean_cost"]
+    assert claims.case3_faster({**runs, "bootstrapped": claims.Run(
+        metrics, runs["bootstrapped"].verification)})[1]
+
+
+@pytest.mark.parametrize("holding, seeds, verdict", [
+    (0, 1, "no"), (1, 1, "yes"), (1, 2, "no"), (2, 3, "yes"), (5, 10, "no"), (6, 10, "yes")])
+def test_verdict_needs_more_than_half_of_the_seeds(runs, holding, seeds, verdict):
+    """A claim holds if it holds in MORE than half of the seeds: exactly half is no."""
+    bad = dict(runs)
+    v = runs["simultaneous"].verification.copy()
+    v["network_q"] = v["actual_q"] + 0.3 * (v["step"] % 150) / 150
+    bad["simultaneous"] = claims.Run(runs["simultaneous"].metrics, v)
+    table, _ = claims.evaluate({s: runs if s < holding else bad for s in range(seeds)})
+    row = table.set_index("claim").loc["i"]
+    assert (row.seeds_holding, row.seeds, row.verdict) == (holding, seeds, verdict)
 
 
 def test_verdict_is_the_majority_of_seeds(runs):

@@ -119,8 +119,27 @@ def _write(path, values, sep="\n"):
     return str(path)
 
 
+def assert_bad_input(code, out, err):
+    """The README's promise for bad input: exit code 2 and one line
+    ``mhd-repro: error: ...`` on stderr, nothing on stdout."""
+    assert code == 2, f"exit code {code}, not 2: {err!r}"
+    assert out == ""
+    assert err.count("\n") == 1 and err.startswith("mhd-repro: error: "), err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("altitude, mach, current", [
+    ("-5", "8", "11"), ("81", "8", "11"), ("30", "1.01", "11"), ("30", "8", "500"),
+    ("30", "8", "0")])
+def test_the_edges_of_the_ranges_are_accepted(capsys, altitude, mach, current):
+    """The README's ranges include their ends: -5 and 81 km, any Mach above 1, 0 and
+    500 A/m^2 fly."""
+    simulate_json(capsys, "--altitude", altitude, "--mach", mach, "--current", current)
+
+
 @pytest.mark.parametrize("args, problem", [
     (["--altitude", "90", "--mach", "8", "--current", "11"], "altitude"),
+    (["--altitude", "81.1", "--mach", "8", "--current", "11"], "altitude"),
     (["--altitude", "-6", "--mach", "8", "--current", "11"], "altitude"),
     (["--altitude", "30", "--mach", "1.0", "--current", "11"], "mach"),
     (["--altitude", "30", "--mach", "0.5", "--current", "11"], "mach"),
@@ -128,6 +147,7 @@ def _write(path, values, sep="\n"):
     (["--altitude", "30", "--mach", "8", "--current", "nan"], "finite"),
     (["--altitude", "30", "--mach", "8", "--current", "lots"], "current"),
     (["--altitude", "30", "--mach", "8", "--current", "501"], "current"),
+    (["--altitude", "30", "--mach", "8", "--current", "500.5"], "current"),
     (["--altitude", "thirty", "--mach", "8", "--current", "11"], "altitude"),
     (["--altitude", "30", "--mach", "8", "--current", "11", "--plant", "ideal"], "plant"),
     (["--mach", "8", "--current", "11"], "altitude"),
@@ -135,11 +155,11 @@ def _write(path, values, sep="\n"):
      "nope.yaml"),
 ])
 def test_bad_input_is_one_line(capsys, args, problem):
+    """A flight condition or current outside the models' range, a malformed option or a
+    missing config file: exit code 2 and one line naming the problem."""
     code = cli.main(["simulate", *args])
     out, err = capsys.readouterr()
-    assert code != 0
-    assert out == ""
-    assert err.count("\n") == 1 and err.startswith("mhd-repro: error: ")
+    assert_bad_input(code, out, err)
     assert problem in err.lower()
 
 
@@ -151,18 +171,46 @@ def test_bad_input_is_one_line(capsys, args, problem):
     ([], "\n"),
 ])
 def test_bad_current_file_is_one_line(tmp_path, capsys, values, sep):
+    """A current file without exactly 100 valid values: exit code 2, one line naming it."""
     path = _write(tmp_path / "currents.csv", values, sep)
     code = cli.main(["simulate", "--altitude", "30", "--mach", "8", "--current", path])
-    err = capsys.readouterr().err
-    assert code != 0
-    assert err.count("\n") == 1 and "currents.csv" in err
+    out, err = capsys.readouterr()
+    assert_bad_input(code, out, err)
+    assert "currents.csv" in err
 
 
 def test_missing_current_file(capsys):
+    """A --current that is neither a number nor a file: exit code 2, one line naming it."""
     code = cli.main(["simulate", "--altitude", "30", "--mach", "8",
                      "--current", "no/such/currents.csv"])
-    err = capsys.readouterr().err
-    assert code != 0 and err.count("\n") == 1 and "no/such/currents.csv" in err
+    out, err = capsys.readouterr()
+    assert_bad_input(code, out, err)
+    assert "no/such/currents.csv" in err
+
+
+@pytest.mark.parametrize("key, value", [
+    ("channel.length", -1.0),          # a negative length
+    ("cost.p1", "twenty"),             # a string for a number
+    ("limits.current_max", -5.0),      # a negative current limit
+    ("channel.groups", 99),            # groups that do not divide into the 4 sections
+])
+def test_bad_config_value_is_one_line(tmp_path, capsys, key, value):
+    """A config file with a bad value, given with --config: exit code 2 and one line
+    naming the key, before anything is flown."""
+    import yaml
+
+    from mhd_repro.config import DEFAULT_CONFIG
+
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    section, name = key.split(".")
+    data[section][name] = value
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    code = cli.main(["simulate", "--config", str(path), "--altitude", "30", "--mach", "8",
+                     "--current", "11"])
+    out, err = capsys.readouterr()
+    assert_bad_input(code, out, err)
+    assert key in err
 
 
 def test_help_lists_every_stage(capsys):
@@ -176,9 +224,10 @@ def test_help_lists_every_stage(capsys):
 
 def test_a_stage_not_written_yet_is_one_line(monkeypatch, capsys):
     monkeypatch.setitem(cli.COMMANDS, "future", ("mhd_repro.no_such_stage", "to come"))
-    assert cli.main(["future"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not available" in err
+    code = cli.main(["future"])
+    out, err = capsys.readouterr()
+    assert_bad_input(code, out, err)
+    assert "not available" in err
 
 
 def test_stage_errors_are_one_line(monkeypatch, capsys):

@@ -2,6 +2,7 @@
 paper's values are the paper's, and the Markdown is a well-formed table."""
 
 import copy
+import json
 
 import numpy as np
 import pandas as pd
@@ -12,6 +13,12 @@ from conftest import small_config
 from mhd_repro import cases, tables
 from mhd_repro.cli import main
 from mhd_repro.config import load_config
+from mhd_repro.online import stage as online_stage
+
+
+GAP_CLOSED = {"simultaneous": 0.907, "sequential": 0.492, "bootstrapped": 0.777}
+"""(-5.85 - J_after) / (-5.85 + 6.236) for J_after -6.2, -6.04, -6.15 (the remaining gap,
+J_after - J_opt over the same, would be 0.093, 0.508, 0.223)."""
 
 
 def _metrics():
@@ -39,8 +46,45 @@ def test_table_i_reads_the_weights_from_the_config():
     assert list(changed.index) == ["p1", "q1", "r1", "r2"]
 
 
-def test_results_table_differences_and_gap_closed():
+class _OptimumPlant:
+    """Stands in for the actual plant: add_optimum only asks it for the optimum's profile."""
+
+    def profile(self, altitude_km, mach, currents):
+        assert (altitude_km, mach, len(currents)) == (30.0, 8.0, synth.GROUPS)
+        return synth.profile(synth.OPTIMUM_EXIT_MACH, float(np.mean(currents)), 3)
+
+
+def _metrics_from_the_online_stage(tmp_path):
+    """The synthetic metrics with their optimum and gap closed written by the on-line
+    stage's own add_optimum (not by the synthetic results' formula)."""
+    optimum = tmp_path / "optimum"
+    optimum.mkdir()
+    (optimum / "optimum.json").write_text(json.dumps(synth.optimum_metrics()))
+    pd.DataFrame({"plant": "actual", "altitude_km": 30.0, "mach": 8.0,
+                  "group": range(synth.GROUPS), "current": 17.0}).to_csv(
+        optimum / "optimum_currents.csv", index=False)
     metrics = _metrics()
+    for m in metrics.values():
+        del m["gap_closed"], m["optimum"], m["report_point"]["profiles"]["optimum"]
+        online_stage.add_optimum(m, _OptimumPlant(), optimum)
+    return metrics
+
+
+@pytest.mark.parametrize("before, after, optimum, share", [
+    (-5.0, -5.75, -6.0, 0.75),      # the wrong way round, (J_after - J_opt) / ..., is 0.25
+    (-5.0, -5.0, -6.0, 0.0),        # learning changed nothing
+    (-5.0, -6.0, -6.0, 1.0),        # reached the optimum
+    (-5.0, -4.5, -6.0, -0.5),       # got worse: a negative share, not clipped
+    (2.0, -1.0, -4.0, 0.5),         # a choked (positive-cost) design
+])
+def test_gap_closed_is_the_share_of_the_cost_gap(before, after, optimum, share):
+    """Gap closed = (J_before - J_after) / (J_before - J_opt), on numbers for which the
+    usual slips (J_after in the denominator, the remaining gap, no sign) give others."""
+    assert online_stage.gap_closed(before, after, optimum) == pytest.approx(share, abs=1e-12)
+
+
+def test_results_table_differences_and_gap_closed(tmp_path):
+    metrics = _metrics_from_the_online_stage(tmp_path)
     table = tables.results_table(metrics, synth.optimum_metrics()).set_index("stage")
     assert list(table.index) == ["off-line design (before)", "Case 1, simultaneous",
                                  "Case 2, sequential", "Case 3, bootstrapped",
@@ -52,8 +96,11 @@ def test_results_table_differences_and_gap_closed():
         row = table.loc[name]
         assert row["exit_mach"] == synth.AFTER_EXIT_MACH[case]
         assert row["difference"] == pytest.approx(row["exit_mach"] - row["paper"])
-        # the same share the on-line stage reports, recomputed from the costs
-        assert row["gap_closed"] == pytest.approx(metrics[case]["gap_closed"])
+        # the share of the cost gap closed, recomputed here from the 9-point mean costs
+        assert row["mean_cost"] == synth.AFTER_COST[case]
+        j_before, j_after, j_opt = synth.BEFORE_COST, synth.AFTER_COST[case], synth.OPTIMUM_COST
+        assert row["gap_closed"] == pytest.approx((j_before - j_after) / (j_before - j_opt))
+        assert row["gap_closed"] == pytest.approx(GAP_CLOSED[case], abs=5e-4)
         assert row["steps"] == metrics[case]["steps"]
         assert row["exit_mach_min"] <= row["exit_mach"] <= row["exit_mach_max"]
     assert before["gap_closed"] == 0.0
