@@ -7,14 +7,17 @@ from typing import Callable, Iterable
 
 import torch
 
+from .portable import LBFGS
+
 
 def minimise(loss_fn: Callable[[], torch.Tensor], params: Iterable[torch.nn.Parameter],
              iterations: int = 300) -> float:
-    """Minimise ``loss_fn()`` over ``params`` with strong-Wolfe L-BFGS; returns the final loss."""
+    """Minimise ``loss_fn()`` over ``params`` with strong-Wolfe L-BFGS (torch's, with a
+    correctly rounded square root in its line search: ``portable.LBFGS``); returns the
+    final loss."""
     params = list(params)
-    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=iterations, history_size=20,
-                            tolerance_grad=1e-10, tolerance_change=1e-14,
-                            line_search_fn="strong_wolfe")
+    opt = LBFGS(params, lr=1.0, max_iter=iterations, history_size=20,
+                tolerance_grad=1e-10, tolerance_change=1e-14, line_search_fn="strong_wolfe")
 
     def closure():
         opt.zero_grad()

@@ -14,6 +14,8 @@ from typing import Callable
 import torch
 from torch.func import functional_call, jacrev
 
+from . import portable
+
 
 def flat_parameters(module: torch.nn.Module) -> torch.Tensor:
     """The module's trainable weights as one vector (a copy)."""
@@ -40,14 +42,14 @@ def functional(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor]
 def jacobian(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
     """J(flat_weights, x): d module(x) / d weights, shape (batch, weights), for ``functional``.
 
-    The Q networks (Linear, Sigmoid, Linear to one output) get it in closed form, with
-    the chain rule written out: the LM step needs it every time step for every network
-    being evaluated, and ``torch.func.jacrev`` (one reverse pass per sample) spent 60% of
-    the on-line stage's time on it. Other modules fall back to ``jacrev``.
+    The Q networks (Linear, ``portable.Sigmoid``, Linear to one output) get it in closed
+    form, with the chain rule written out: the LM step needs it every time step for every
+    network being evaluated, and ``torch.func.jacrev`` (one reverse pass per sample) spent
+    60% of the on-line stage's time on it. Other modules fall back to ``jacrev``.
     """
     layers = list(module.children()) if isinstance(module, torch.nn.Sequential) else []
     if not (len(layers) == 3 and isinstance(layers[0], torch.nn.Linear)
-            and isinstance(layers[1], torch.nn.Sigmoid) and isinstance(layers[2], torch.nn.Linear)
+            and isinstance(layers[1], portable.Sigmoid) and isinstance(layers[2], torch.nn.Linear)
             and layers[2].out_features == 1):
         return jacrev(functional(module))
     hidden, inputs = layers[0].out_features, layers[0].in_features
@@ -55,7 +57,7 @@ def jacobian(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], 
 
     def jac(flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         w1, b1, w2, _ = torch.split(flat, sizes)
-        h = torch.sigmoid(x @ w1.reshape(hidden, inputs).T + b1)        # (batch, hidden)
+        h = portable.sigmoid(x @ w1.reshape(hidden, inputs).T + b1)     # (batch, hidden)
         d_pre = w2 * h * (1 - h)                         # d out / d (W1 x + b1), (batch, hidden)
         d_w1 = (d_pre[:, :, None] * x[:, None, :]).reshape(len(x), -1)   # row-major as W1
         return torch.cat([d_w1, d_pre, h, torch.ones(len(x), 1, dtype=flat.dtype)], 1)

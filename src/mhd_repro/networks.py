@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import portable
+
 DTYPE = torch.float64
 N_BASIS = 5
 """N, Gaussian basis functions per section (spec section 4)."""
@@ -26,7 +28,8 @@ def tensor(x) -> torch.Tensor:
 
 def state_features(w: torch.Tensor) -> torch.Tensor:
     """(batch, 4) w -> (batch, 4) [log rho, v, log P, log n_e]."""
-    return torch.stack([torch.log(w[:, 0]), w[:, 1], torch.log(w[:, 2]), torch.log(w[:, 3])], 1)
+    return torch.stack([portable.log(w[:, 0]), w[:, 1], portable.log(w[:, 2]),
+                        portable.log(w[:, 3])], 1)
 
 
 def gaussian_basis(groups: int = 25, centres=(0, 6, 12, 18, 24), width: float = 6.0
@@ -34,7 +37,7 @@ def gaussian_basis(groups: int = 25, centres=(0, 6, 12, 18, 24), width: float = 
     """phi_j(k) = exp(-((k - c_j) / width)^2), shape (groups, N) (Eq. 5's fixed layer)."""
     k = torch.arange(groups, dtype=DTYPE)[:, None]
     c = torch.as_tensor(centres, dtype=DTYPE)[None, :]
-    return torch.exp(-((k - c) / width) ** 2)
+    return portable.exp(-((k - c) / width) ** 2)
 
 
 class Standardizer(nn.Module):
@@ -61,7 +64,7 @@ class Standardizer(nn.Module):
 
 
 def _mlp(inputs: int, hidden: int, outputs: int, generator: torch.Generator) -> nn.Sequential:
-    net = nn.Sequential(nn.Linear(inputs, hidden, dtype=DTYPE), nn.Sigmoid(),
+    net = nn.Sequential(nn.Linear(inputs, hidden, dtype=DTYPE), portable.Sigmoid(),
                         nn.Linear(hidden, outputs, dtype=DTYPE))
     with torch.no_grad():
         for layer in (net[0], net[2]):
@@ -96,7 +99,7 @@ class Controller(nn.Module):
 
     def currents(self, log_alpha: torch.Tensor) -> torch.Tensor:
         """(batch, N) log alpha -> (batch, groups) j_b = sum_j alpha_j phi_j(k), A/m^2 (Eq. 4)."""
-        return torch.clamp(torch.exp(log_alpha) @ self.basis.T, max=self.current_max)
+        return torch.clamp(portable.exp(log_alpha) @ self.basis.T, max=self.current_max)
 
     def forward(self, w: torch.Tensor) -> torch.Tensor:
         return self.currents(self.log_alpha(w))
@@ -171,6 +174,6 @@ class SectionPredictor(nn.Module):
         """Returns (w_next (batch, 4), utility (batch,))."""
         out = self.standardised(w, log_alpha)
         f_next = state_features(w) + self.increment.inverse(out[:, :4])
-        w_next = torch.stack([torch.exp(f_next[:, 0]), f_next[:, 1], torch.exp(f_next[:, 2]),
-                              torch.exp(f_next[:, 3])], 1)
+        w_next = torch.stack([portable.exp(f_next[:, 0]), f_next[:, 1],
+                              portable.exp(f_next[:, 2]), portable.exp(f_next[:, 3])], 1)
         return w_next, self.utility.inverse(out[:, 4:])[:, 0]

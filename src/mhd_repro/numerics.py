@@ -5,7 +5,9 @@ the on-line learning turns that into ~0.03 in exit Mach, so every library that p
 code path by CPU, or by an environment variable, is pinned to one path here. Each was
 found by running the stages under the AVX2 code paths (``MKL_ENABLE_INSTRUCTIONS=AVX2
 ATEN_CPU_CAPABILITY=avx2 NUMBA_CPU_NAME=haswell NPY_DISABLE_CPU_FEATURES=X86_V4``) and
-comparing their outputs bit for bit (``tests/test_portability.py``):
+comparing their outputs bit for bit; ``tests/test_portability.py`` now runs every stage
+of a shrunken chain under ``qemu-x86_64 -cpu Haswell``, where every library reads
+another CPU through CPUID, against the native run:
 
 - MKL, torch's BLAS and LAPACK, picks its kernels by CPU and, in its default mode, by
   memory alignment: ``MKL_CBWR=COMPATIBLE,STRICT`` fixes one branch that every x86-64 CPU
@@ -26,14 +28,19 @@ comparing their outputs bit for bit (``tests/test_portability.py``):
   and so is a CPU without AVX2: there whatever goes through OpenBLAS (the optimum, the
   reference re-checks, the design's baseline) may differ in its last bits.
 - numba's kernels are compiled without fast-math, so LLVM neither reassociates nor fuses
-  multiply-adds: AVX2 and AVX-512 builds (``NUMBA_CPU_NAME``) give the same bits.
+  multiply-adds: AVX2 and AVX-512 builds give the same bits (measured with
+  ``NUMBA_CPU_NAME`` and ``NUMBA_CPU_FEATURES`` both set to the emulated Haswell's: the
+  name alone keeps the host's features, AVX-512 included).
 - Threads: every training stage runs torch and MKL on one thread; numba's parallel
   kernels split the batch, never a sum.
 
 What remains is glibc's libm (exp, log, pow), which every library above calls on its
 scalar path; glibc picks an FMA build of them on CPUs with AVX2 and FMA (x86-64-v3: Intel
-since 2013, AMD since 2015). Older CPUs, other operating systems or architectures, other
-glibc, torch or numpy versions may differ in the last bits.
+since 2013, AMD since 2015). torch's own float64 exp, log, sqrt and sigmoid are not
+correctly rounded and follow no pin (their sqrt changed bits under the emulated Haswell):
+the networks, the stages and the L-BFGS line search take them from ``portable.py``
+instead (numpy's libm and IEEE square root). Older CPUs, other operating systems or
+architectures, other glibc, torch or numpy versions may differ in the last bits.
 
 :func:`configure` runs when the package is imported, before numpy or torch load;
 :func:`check` tells whether the libraries really run so (a library loaded before the

@@ -40,6 +40,7 @@ from .flight import report_index, verification_points
 from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
                        state_features, tensor as t)
 from .plant import Plant, exit_mach_cost, mach_number
+from .portable import sqrt
 
 
 TRUST_WEIGHT = 100.0
@@ -97,7 +98,7 @@ def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np
 def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
     """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4), differentiable (torch;
     Mach number as ``plant.mach_number``, exit term ``plant.exit_mach_cost``)."""
-    mach = w[:, 1] / torch.sqrt(config.gas.gamma * w[:, 2] / w[:, 0])
+    mach = w[:, 1] / sqrt(config.gas.gamma * w[:, 2] / w[:, 0])
     return exit_mach_cost(mach, config.cost)
 
 
@@ -167,8 +168,8 @@ def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, genera
         trivial = target[held] - target[train].mean(0)
         w_hat, _ = predictor(w[held], z[held])
         mach_err = (mach_number(w_hat.numpy(), gamma) - mach_number(w_next[held].numpy(), gamma))
-    return {"held_out_rms": err.pow(2).mean(0).sqrt().tolist(),
-            "trivial_rms": trivial.pow(2).mean(0).sqrt().tolist(),
+    return {"held_out_rms": sqrt(err.pow(2).mean(0)).tolist(),
+            "trivial_rms": sqrt(trivial.pow(2).mean(0)).tolist(),
             "next_mach_rms": float(np.sqrt(np.mean(mach_err ** 2))),
             "samples": int(len(w))}
 
@@ -211,7 +212,7 @@ def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
     minimise(lambda: ((value.net(x)[:, 0] - target_train) ** 2).mean(),
              value.net.parameters(), settings["fit_iterations"])
     with torch.no_grad():
-        return float((value(w[held]) - cost[held]).pow(2).mean().sqrt())
+        return float(sqrt((value(w[held]) - cost[held]).pow(2).mean()))
 
 
 def baseline_log_alpha(plant: Plant, altitude: np.ndarray, mach: np.ndarray, settings: dict,

@@ -23,6 +23,7 @@ from .fitting import minimise, split
 from .networks import QNetwork, state_features, tensor as t
 from .offline import load_design, log, sample_inlets
 from .plant import Plant
+from .portable import sqrt
 
 
 def q_samples(config: Config, controllers, values, rng: np.random.Generator, index: int,
@@ -61,7 +62,7 @@ def fit_q_network(q_net: QNetwork, w, z, q, iterations: int, held_out: float,
              q_net.net.parameters(), iterations)
     with torch.no_grad():
         err = q_net(w[held], z[held]) - q[held]
-    return {"held_out_rms": float(err.pow(2).mean().sqrt()),
+    return {"held_out_rms": float(sqrt(err.pow(2).mean())),
             "target_std": float(q.std()), "samples": int(len(w))}
 
 

@@ -41,6 +41,7 @@ from ..offline import (Transitions, design_controller, exit_cost_torch, sample_i
                        section_integral, section_transitions)
 from ..online.common import Learner
 from ..plant import Plant
+from ..portable import sqrt
 
 # --- data -------------------------------------------------------------------------------
 def observed(plant: Plant, episode) -> dict[int, Transitions]:
@@ -98,7 +99,7 @@ def refit_predictor(predictor: SectionPredictor, actual: Transitions,
                         + nominal_weight * ((predictor.net(xn) - yn) ** 2).mean())
     minimise(loss, predictor.net.parameters(), iterations)
     with torch.no_grad():
-        return float(((predictor.net(xa) - ya)[:, :4] ** 2).mean().sqrt())
+        return float(sqrt(((predictor.net(xa) - ya)[:, :4] ** 2).mean()))
 
 
 def predicted_states(predictors, controllers, inlet: np.ndarray, sigma: float,

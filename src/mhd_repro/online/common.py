@@ -25,6 +25,7 @@ from ..levenberg_marquardt import (Damping, flat_parameters, functional, jacobia
 from ..networks import Controller, QNetwork, tensor as t
 from ..offline import load_design
 from ..plant import Plant
+from ..portable import sqrt
 from ..progress import Progress
 from ..qinit import load_q_networks
 
@@ -166,7 +167,7 @@ class Learner:
             with torch.no_grad():
                 candidate = theta - rate * grad
                 q_new, z_new = mean_q(candidate)
-                rms = float(torch.sqrt(((z_new - z0) ** 2).mean()))
+                rms = float(sqrt(((z_new - z0) ** 2).mean()))
             if float(q_new) < value and rms <= self.step_limit:
                 theta = candidate.detach().requires_grad_(True)
                 value, _ = mean_q(theta)
@@ -178,7 +179,7 @@ class Learner:
                 rate *= imp["shrink"]
         set_flat_parameters(controller.net, theta.detach())
         with torch.no_grad():
-            rms = float(torch.sqrt(((mean_q(theta)[1] - z0) ** 2).mean()))
+            rms = float(sqrt(((mean_q(theta)[1] - z0) ** 2).mean()))
         return {"sensor": sensor + 1, "accepted_steps": accepted, "q_before": q_start,
                 "q_after": value, "rms_log_alpha_change": rms, "states": len(states)}
 
