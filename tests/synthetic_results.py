@@ -73,7 +73,6 @@ def online_metrics(case: str) -> dict:
                    * step / steps, "report_exit_mach": BEFORE_EXIT_MACH
                    + (AFTER_EXIT_MACH[case] - BEFORE_EXIT_MACH) * step / steps}
                   for step in sorted(set(range(0, steps + 1, 30)) | {steps})],
-        "seconds": 1.0,
     }
 
 

@@ -178,7 +178,6 @@ def _run(method, config_file, design, optimum_dir, out):
                           env={**os.environ, "NUMBA_NUM_THREADS": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
     metrics = json.loads((out / "metrics.json").read_text())
-    metrics.pop("seconds")
     return metrics, (out / "flight_log.csv").read_text()
 
 

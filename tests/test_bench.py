@@ -8,16 +8,14 @@ import json
 import numpy as np
 
 from mhd_repro import bench
+from mhd_repro.cli import build_parser
 from mhd_repro.config import load_config
 
 CONFIG = load_config()
 
 
 def _args(*argv: str) -> argparse.Namespace:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--config")
-    bench.add_arguments(parser)
-    return parser.parse_args(list(argv))
+    return build_parser("bench").parse_args(["bench", *argv])
 
 
 def test_bench_json_on_tiny_sizes(capsys):

@@ -378,7 +378,7 @@ def test_claims_command_writes_the_tables(runs, tmp_path):
             run.verification.to_csv(out / "verification.csv", index=False)
             args += ["--run", str(seed), "1.6", case, str(out)]
     assert main(["claims", *args, "--exit-mach-target", "1.5", "--out-dir",
-                 str(tmp_path / "tables"), "--per-seed-out", str(tmp_path / "per_seed.csv")]) == 0
+                 str(tmp_path / "tables"), "--output", f"per_seed={tmp_path / 'per_seed.csv'}"]) == 0
     table = pd.read_csv(tmp_path / "tables" / "claims.csv")
     assert table.claim.tolist() == ["i", "ii", "iii", "iv", "v", "vi", "vii"]
     assert (table.verdict == "yes").all()

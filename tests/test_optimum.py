@@ -1,6 +1,5 @@
 """The true-optimum reference: 100 beam currents optimised directly (L-BFGS-B, adjoint)."""
 
-import argparse
 import copy
 
 import numpy as np
@@ -9,7 +8,8 @@ import yaml
 
 from mhd_repro.config import from_mapping, load_config
 from mhd_repro.gradient import CostGradientKernel
-from mhd_repro.optimum import (add_arguments, best_of_uniform_scan, load_optimum,
+from mhd_repro.cli import build_parser
+from mhd_repro.optimum import (best_of_uniform_scan, load_optimum,
                                optimise_pass, reference_check, run)
 from mhd_repro.plant import Plant
 
@@ -90,9 +90,9 @@ def test_command_writes_what_load_optimum_reads(config, tmp_path):
     raw["verification"]["mach"] = [8.0]
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(raw))
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    assert run(parser.parse_args(["--config", str(path), "--out-dir", str(tmp_path)])) == 0
+    parser = build_parser("optimum")       # the stage's options and the CLI's common ones
+    assert run(parser.parse_args(["optimum", "--config", str(path), "--out-dir",
+                                  str(tmp_path)])) == 0
     saved = load_optimum(tmp_path)
     assert list(saved.currents.columns) == ["plant", "altitude_km", "mach", "group", "current"]
     assert len(saved.currents) == 2 * config.channel.groups

@@ -98,7 +98,7 @@ def test_seed_statistics_command_writes_csv_markdown_and_runs(runs, tmp_path):
     out = tmp_path / "tables"
     done = subprocess.run([sys.executable, "-m", "mhd_repro", "seed-statistics", *args,
                            "--exit-mach-target", str(TARGET), "--main-seed", "0",
-                           "--runs-out", str(tmp_path / "runs.csv"), "--out-dir", str(out)],
+                           "--output", f"runs={tmp_path / 'runs.csv'}", "--out-dir", str(out)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     table = pd.read_csv(out / "seeds.csv")

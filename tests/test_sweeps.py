@@ -113,10 +113,11 @@ def test_one_seed_has_no_spread(tmp_path):
 
 def test_tables_are_written_with_the_paper_only_at_the_main_factor(synthetic_sweep, tmp_path):
     _, runs = synthetic_sweep
-    paths = sweeps.write_tables(runs, TARGET, tmp_path / "tables", main_factor=1.6)
-    assert pd.read_csv(paths["runs.csv"]).shape[0] == len(runs)
-    assert set(pd.read_csv(paths["summary.csv"])["metric"]) == set(sweeps.WORST)
-    markdown = paths["summary.md"].read_text().splitlines()
+    paths = {name: tmp_path / file for name, file in sweeps.OUTPUTS.items()}
+    assert sweeps.write_tables(runs, TARGET, paths, main_factor=1.6) == paths
+    assert pd.read_csv(paths["runs"]).shape[0] == len(runs)
+    assert set(pd.read_csv(paths["summary"])["metric"]) == set(sweeps.WORST)
+    markdown = paths["markdown"].read_text().splitlines()
     rows = [line for line in markdown[2:] if line.startswith("| Case")]
     assert len(rows) == 3 * len(FACTORS)
     for line in rows:
@@ -295,16 +296,22 @@ def test_the_sweep_leaves_all_alone(tmp_path):
     assert not any(rule.startswith("sweep") for rule in with_sweep)
 
 
-def test_an_instance_config_changes_only_the_seed_and_the_model_error(dag_copy):
-    target = "results/sweeps/configs/seed5_beta2.2.yaml"
-    snakemake(dag_copy, target, "-c1")
-    instance = yaml.safe_load((dag_copy / target).read_text())
+def test_an_instance_changes_only_the_seed_and_the_model_error(dag_copy):
+    """An instance's job runs the main command on the experiment's config file with the
+    seed and the model error replaced on its command line, and no config file written."""
+    from mhd_repro.config import load_config
+
+    target = "results/sweeps/seed5_beta2.2/online/sequential/metrics.json"
+    out = snakemake(dag_copy, target, "--dry-run", "--forceall", "--printshellcmds").stdout
+    command = next(line for line in out.splitlines() if "mhd_repro online sequential" in line)
+    overrides = re.findall(r"--set (\S+)", command)
+    assert overrides == ["seed=5", "actual_plant.recombination_factor=2.2"]
+    assert "--config config/config.yaml" in command
     expected = copy.deepcopy(shipped_config())
-    expected.pop("sweep", None)
-    expected.pop("seeds", None)
     expected["seed"] = 5
     expected["actual_plant"]["recombination_factor"] = 2.2
-    assert instance == expected
+    assert load_config(dag_copy / "config" / "config.yaml", overrides).raw == expected
+    assert not (dag_copy / "results" / "sweeps" / "configs").exists()
 
 
 def test_what_reruns_a_finished_sweep(tmp_path):
@@ -351,15 +358,13 @@ def test_what_reruns_a_finished_sweep(tmp_path):
         assert "sweep_optimum" not in jobs and "optimum" not in jobs
 
     # An edit of a config section reruns every run that tracks it, in one invocation:
-    # the instance configs are refreshed as the workflow is read, not by a config job
-    # (a needrun config job masked the per-seed runs, which reran one invocation late).
+    # the instances read the experiment's config file itself (with their seed set on the
+    # command line), so there is no instance config to bring up to date first.
     data["online"]["window"] = 31
     write_config(root, data, "config.yaml")
     jobs = planned(root, *online)
     assert (jobs.get("online"), jobs.get("seed_online")) == (3, 3), jobs
-    assert not {"seed_config", "offline_design", "seed_offline_design"} & set(jobs), jobs
-    instance = yaml.safe_load((root / "results/seeds/configs/seed1.yaml").read_text())
-    assert instance["online"]["window"] == 31
+    assert not {"offline_design", "seed_offline_design"} & set(jobs), jobs
 
 
 def tiny_config(seeds: list[int], factors: list[float]) -> dict:
@@ -374,9 +379,9 @@ def tiny_config(seeds: list[int], factors: list[float]) -> dict:
 
 
 def test_a_seed_instance_is_the_main_run(tmp_path):
-    """The other seeds run the main rules' commands on a derived config file
-    (results/seeds/configs): at the config's own seed that path gives the main run to
-    the last bit, wall times aside."""
+    """The other seeds run the main rules' commands with their seed set on the command
+    line (``--set seed=...``): at the config's own seed that path gives the main run to
+    the last bit."""
     root = workflow_copy(tmp_path / "repo")
     data = tiny_config([0], [1.6])
     config = write_config(root, data, "tiny.yaml")
@@ -384,5 +389,4 @@ def test_a_seed_instance_is_the_main_run(tmp_path):
     instance = "results/seeds/seed0/online/sequential/metrics.json"
     snakemake(root, main, instance, "-c2", "--configfile", config)
     a, b = (json.loads((root / p).read_text()) for p in (main, instance))
-    a.pop("seconds"), b.pop("seconds")
     assert a == b

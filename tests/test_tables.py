@@ -140,8 +140,10 @@ def _markdown_rows(text):
 
 
 def test_written_tables_csv_and_markdown_agree(tmp_path):
-    written = tables.write_tables(load_config(), _metrics(), synth.optimum_metrics(), tmp_path)
-    assert set(written) == {"table1_cost_weights", "results"}
+    paths = {name: tmp_path / file for name, file in tables.OUTPUTS.items()}
+    written = tables.write_tables(load_config(), _metrics(), synth.optimum_metrics(), paths)
+    assert written == {"table_i": tmp_path / "table1_cost_weights.md",
+                       "results": tmp_path / "results.md"}
     csv = pd.read_csv(tmp_path / "results.csv")
     header, rows = _markdown_rows((tmp_path / "results.md").read_text())
     assert header[:3] == ["controllers", "time steps", "exit Mach at (30 km, M 8)"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 
@@ -12,12 +11,25 @@ import pytest
 import yaml
 
 from mhd_repro import validation
-from mhd_repro.cli import main
+from mhd_repro.cli import build_parser, main
 from mhd_repro.config import DEFAULT_CONFIG, load_config
 from mhd_repro.plant import Plant
 from mhd_repro.plots import plant as plant_figure
 
 CONFIG = load_config()
+TIMING_KEYS = {"seconds", "wall_time_s", "plant_passes_per_s", "reference_passes_per_s",
+               "speedup"}
+
+
+def all_keys(data):
+    """Every key of a nested JSON object."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            yield key
+            yield from all_keys(value)
+    elif isinstance(data, list):
+        for value in data:
+            yield from all_keys(value)
 
 
 def test_power_budget_matches_the_spec_anchor():
@@ -57,10 +69,7 @@ def _run_stage(config_path, tmp_path, monkeypatch) -> int:
     # (5 levels, Radau) are what the workflow runs.
     monkeypatch.setattr(validation, "CONVERGENCE_LEVELS", 2)
     monkeypatch.setattr(validation, "CONVERGENCE_REFERENCE", {"method": "LSODA", "rtol": 1e-10})
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--config")
-    validation.add_arguments(parser)
-    args = parser.parse_args(["--config", str(config_path),
+    args = build_parser("validate").parse_args(["validate", "--config", str(config_path),
                               "--json-out", str(tmp_path / "plant" / "validation.json"),
                               "--figure-data", str(tmp_path / "plant" / "validation_figure.json")])
     return validation.run(args)
@@ -91,8 +100,7 @@ def test_stage_runs_on_a_tiny_grid(tmp_path, monkeypatch):
         plant = metrics["plants"][kind]
         for key in ("exit_mach_max_abs_error", "exit_mach_mean_abs_error", "cost_max_abs_error",
                     "cost_mean_abs_error", "x_choke_max_abs_error", "choke_disagreements",
-                    "mass_flux_max_rel_deviation", "energy_max_rel_residual",
-                    "plant_passes_per_s", "reference_passes_per_s", "speedup"):
+                    "mass_flux_max_rel_deviation", "energy_max_rel_residual"):
             assert np.isfinite(plant[key]), key
         assert plant["choked_cases"] >= 1           # 500 A/m^2 chokes
         assert plant["exit_mach_max_abs_error"] <= metrics["mach_tolerance"]
@@ -103,7 +111,8 @@ def test_stage_runs_on_a_tiny_grid(tmp_path, monkeypatch):
     for study in convergence["cases"].values():
         assert len(study["exit_mach_error"]) == 2
         assert study["mean_step_m"][1] < study["mean_step_m"][0]
-    assert metrics["wall_time_s"] > 0
+    # A committed result carries no wall time or speed: a rerun must leave git clean.
+    assert not TIMING_KEYS & set(all_keys(metrics))
 
     # The stage saves its figure's data (standard JSON: NaN as null); the figure is drawn
     # from it by its own command.

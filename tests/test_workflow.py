@@ -1,8 +1,10 @@
-"""The workflow's DAG, proved with dry runs in a temporary clone of the repository:
-a figure target pulls in only what that figure needs, an edit of a plotting module reruns
-only its figures (and touching a file reruns nothing), and the HTML report builds.
+"""The workflow's DAG, proved with dry runs in a temporary copy of the repository's
+working tree (``workflow_run.snapshot``): a figure target pulls in only what that figure
+needs, an edit of a plotting module reruns only its figures (and touching a file reruns
+nothing), a changed config section reruns exactly the rules whose stages read it, reading
+the workflow writes nothing, and the HTML report builds.
 
-The clone's own ``src`` goes first on PYTHONPATH, so its edits are what the jobs run.
+The copy's own ``src`` goes first on PYTHONPATH, so its edits are what the jobs run.
 """
 
 import os
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import synthetic_results as synth
+import workflow_run
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
@@ -27,7 +30,7 @@ pytestmark = pytest.mark.skipif(shutil.which("git") is None or shutil.which("sna
 
 
 def clone(dest: Path) -> Path:
-    subprocess.run(["git", "clone", "-q", str(REPO), str(dest)], check=True)
+    workflow_run.snapshot(REPO, dest)
     return dest
 
 
@@ -186,3 +189,70 @@ def test_report_builds_with_the_figures_and_captions(built_clone):
     assert "Off-line design against the direct optimum" in html
     assert "Table I: the weights of the cost J" in html
     assert "{{" not in html.split("<script")[0]
+
+
+def params_changed(root: Path) -> set[str]:
+    """Rules with an output whose recorded params differ from what the config now gives
+    (the status column of ``snakemake --summary``): each rule judged by its own params,
+    not hidden behind an upstream rule that reruns first."""
+    rules = set()
+    for line in snakemake(root, "all", "--summary").splitlines():
+        cells = line.split("\t")
+        if len(cells) >= 5 and cells[4] == "params changed":
+            rules.add(cells[2])
+    return rules
+
+
+COMPUTE_RULES = {"plant_validation", "optimum", "offline_design", "seed_offline_design",
+                 "q_init", "seed_q_init", "online", "seed_online"}
+# What each stage declares it reads (its CONFIG_SECTIONS): the rules whose params change.
+READERS = {
+    "seed": {"plant_validation", "optimum", "offline_design", "q_init", "online"},
+    "verification": {"plant_validation", "optimum", "offline_design", "seed_offline_design",
+                     "online", "seed_online"},
+    "envelope": {"offline_design", "seed_offline_design", "q_init", "seed_q_init", "online",
+                 "seed_online"},
+}
+
+
+@pytest.mark.parametrize("section, change", [
+    ("seed", lambda data: data.update(seed=11)),
+    ("verification", lambda data: data["verification"].update(mach=[7.2, 8.0, 8.7])),
+    ("envelope", lambda data: data["envelope"].update(mach=[7.2, 8.7])),
+])
+def test_a_changed_section_reruns_exactly_the_rules_that_read_it(built_clone, section, change):
+    """The config's seed, verification points and envelope: each change reruns the rules
+    whose stages read that section (by the params their stages declare), the seeds'
+    instances included, and no other rule by itself (what reruns downstream of them
+    reruns because its inputs do). The seed is the main run's: an instance's own seed
+    comes from its wildcard."""
+    path = built_clone / "config" / "config.yaml"
+    original = path.read_text()
+    assert params_changed(built_clone) == set()
+    data = yaml.safe_load(original)
+    change(data)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    try:
+        assert params_changed(built_clone) == READERS[section]
+        compute = {rule for rule in planned(built_clone, "all") if rule in COMPUTE_RULES}
+        # the plant validation reads the seed and the verification points; every design
+        # waits for it, so those two rerun the whole chain; the envelope only its readers
+        assert compute == (READERS["envelope"] if section == "envelope" else COMPUTE_RULES)
+    finally:
+        path.write_text(original)
+    assert planned(built_clone, "all") == {}
+
+
+def test_reading_the_workflow_writes_nothing(bare_clone):
+    """Dry runs of every target, a lint and a summary leave the tree as it was: no
+    config, result or other file is written while the workflow is parsed."""
+    def tree():
+        return subprocess.run(["git", "-C", str(bare_clone), "status", "--porcelain",
+                               "--ignored", "--untracked-files=all"], capture_output=True,
+                              text=True, check=True).stdout.splitlines()
+    before = {line for line in tree() if ".snakemake/" not in line}
+    for args in (["all", "baselines", "sweep", "--dry-run"], ["--summary"], ["--lint"]):
+        subprocess.run(["snakemake", *args], cwd=bare_clone, capture_output=True,
+                       env={**os.environ, "PYTHONPATH": str(bare_clone / "src")})
+    after = {line for line in tree() if ".snakemake/" not in line}
+    assert after - before == set()

@@ -166,7 +166,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print it; always exit 0 (the goals are reported, not enforced)."""
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     result = benchmark(config, batches=tuple(args.batches),
                        reference_passes=args.reference_passes,
                        latency_repeats=args.latency_repeats)

@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from . import outputs
 from .cases import CASE_KEYS
 from .sweeps import add_run_arguments, parse_runs, read_metrics
 from .tables import to_markdown
@@ -275,30 +276,29 @@ README_COLUMNS = {"claim": ("claim", "({})"), "figure": ("figure", "{}"),
                   "holds": ("seeds where it holds", "{}"), "verdict": ("holds", "{}")}
 
 
-def write_tables(claims: pd.DataFrame, per_seed: pd.DataFrame, out_dir: Path,
-                 per_seed_path: Path) -> dict[str, Path]:
-    """``claims.csv``, ``claims.md`` in ``out_dir``; the per-seed table at ``per_seed_path``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    per_seed_path.parent.mkdir(parents=True, exist_ok=True)
-    paths = {"csv": out_dir / "claims.csv", "md": out_dir / "claims.md",
-             "per_seed": per_seed_path}
+OUTPUTS = {"csv": "claims.csv", "markdown": "claims.md", "per_seed": "claims_per_seed.csv"}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
+def write_tables(claims: pd.DataFrame, per_seed: pd.DataFrame, paths: dict[str, Path]
+                 ) -> dict[str, Path]:
+    """The claims as CSV and Markdown and the per-seed table, to ``paths``
+    (:data:`OUTPUTS`' names)."""
     claims.to_csv(paths["csv"], index=False)
-    per_seed.to_csv(per_seed_path, index=False)
+    per_seed.to_csv(paths["per_seed"], index=False)
     shown = claims.assign(holds=[f"{h}/{n}" for h, n in zip(claims.seeds_holding, claims.seeds)])
-    paths["md"].write_text(to_markdown(shown, README_COLUMNS))
+    paths["markdown"].write_text(to_markdown(shown, README_COLUMNS))
     return paths
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--out-dir", type=Path, default=Path("results/tables"), metavar="DIR")
-    parser.add_argument("--per-seed-out", type=Path,
-                        default=Path("results/seeds/claims_per_seed.csv"))
+    outputs.add_arguments(parser, OUTPUTS, None)
 
 
 def run(args) -> int:
     claims, per_seed = evaluate(read_runs(parse_runs(args)))
-    paths = write_tables(claims, per_seed, args.out_dir, args.per_seed_out)
+    paths = write_tables(claims, per_seed, outputs.paths(args, OUTPUTS))
     print("claims -> " + ", ".join(map(str, paths.values())))
-    print(paths["md"].read_text())
+    print(paths["markdown"].read_text())
     return 0

@@ -87,6 +87,10 @@ def build_parser(command: str | None = None) -> ArgumentParser:
                            conflict_handler="resolve")
         p.add_argument("--config", type=Path, default=None, metavar="PATH",
                        help="experiment config (default: config/config.yaml of the repo)")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       dest="overrides",
+                       help="replace one config value, e.g. --set seed=3 --set "
+                            "actual_plant.recombination_factor=2.0 (repeatable)")
         if name == command:
             _stage(name).add_arguments(p)
     return parser

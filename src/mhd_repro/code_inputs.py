@@ -79,3 +79,39 @@ def code_inputs(entry: str, src: Path | str = "src") -> list[str]:
     """The source files of ``import_closure(entry)``, sorted, as paths under ``src``."""
     return sorted(module_file(module, src).as_posix()
                   for module in import_closure(entry, src))
+
+
+SECTIONS_NAME = "CONFIG_SECTIONS"
+"""The module-level tuple in which a stage module declares the config sections it reads."""
+
+
+def declared_sections(entry: str, src: Path | str = "src") -> tuple[str, ...]:
+    """The config sections stage module ``entry`` declares in ``CONFIG_SECTIONS``, read
+    statically: a tuple of strings and of starred tuples named in ``mhd_repro.config``
+    (``(*PLANT_SECTIONS, "seed")``). A rule tracks exactly these as params."""
+    path = module_file(f"{PACKAGE}.{entry}", src)
+    if path is None:
+        raise ValueError(f"no module {PACKAGE}.{entry} under {src}")
+    node = _assigned(path, SECTIONS_NAME)
+    if node is None:
+        raise ValueError(f"{path} declares no {SECTIONS_NAME}")
+    names: list[str] = []
+    for element in node.elts:
+        if isinstance(element, ast.Starred) and isinstance(element.value, ast.Name):
+            shared = _assigned(module_file(f"{PACKAGE}.config", src), element.value.id)
+            if shared is None:
+                raise ValueError(f"{path}: {element.value.id} is not a tuple of config.py")
+            names.extend(ast.literal_eval(shared))
+        else:
+            names.append(ast.literal_eval(element))
+    return tuple(names)
+
+
+def _assigned(path: Path, name: str) -> ast.Tuple | None:
+    """The tuple literal assigned to ``name`` at the top of module ``path``."""
+    for node in ast.parse(path.read_text(), str(path)).body:
+        target = getattr(node, "target", None) or (node.targets[0] if isinstance(node, ast.Assign)
+                                                   else None)
+        if isinstance(target, ast.Name) and target.id == name and isinstance(node.value, ast.Tuple):
+            return node.value
+    return None

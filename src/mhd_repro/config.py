@@ -3,10 +3,12 @@ against ``workflow/schemas/config.schema.yaml`` (the same schema the Snakefile u
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
+import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import jsonschema
 import yaml
@@ -14,6 +16,14 @@ import yaml
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = REPO_ROOT / "config" / "config.yaml"
 SCHEMA = REPO_ROOT / "workflow" / "schemas" / "config.schema.yaml"
+
+PLANT_SECTIONS = ("channel", "gas", "plasma", "limits", "actual_plant", "cost", "integrator")
+"""The sections every plant computation reads (a stage's CONFIG_SECTIONS starts with them)."""
+
+SECTION_LOG = "MHD_REPRO_SECTION_LOG"
+"""Environment variable: a file to which a process appends, at exit, the top-level config
+sections it read (one per line). Set by tests/test_workflow.py, which runs every stage so
+and fails if a stage reads a section its rule does not track."""
 
 
 class ConfigError(ValueError):
@@ -184,6 +194,13 @@ class Config:
     def groups_per_section(self) -> int:
         return self.channel.groups // (self.channel.sensors - 1)
 
+    def replace(self, **changes) -> Config:
+        """A copy with some sections replaced (``integrator=...``). Unlike
+        ``dataclasses.replace`` it reads no section, so that a stage run under
+        SECTION_LOG records only the sections it really uses."""
+        kept = {f.name: object.__getattribute__(self, f.name) for f in dataclasses.fields(self)}
+        return type(self)(**{**kept, **changes})
+
 
 def _build(cls, data: dict[str, Any]):
     names = {f.name for f in dataclasses.fields(cls)}
@@ -208,20 +225,72 @@ def validate(data: dict[str, Any]) -> None:
         raise ConfigError("config key 'channel.groups': must divide into the sections")
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Load and validate the experiment config (default ``config/config.yaml``)."""
+def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """Load and validate the experiment config (default ``config/config.yaml``), with
+    ``overrides`` (``KEY=VALUE``, see :func:`override`) applied first."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
     try:
         data = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"config file not found: {path}") from None
+    for item in overrides:
+        override(data, item)
     return from_mapping(data)
+
+
+def override(data: dict[str, Any], item: str) -> None:
+    """Set one value of a config mapping in place from ``KEY=VALUE``: KEY a dotted path to
+    an existing key (``actual_plant.recombination_factor``), VALUE read as YAML (``2``,
+    ``1.6``, ``[0, 1]``). How the workflow runs one seed or model error of the
+    experiment's config without writing a config file per instance."""
+    key, sep, text = item.partition("=")
+    if not sep:
+        raise ConfigError(f"override '{item}': expected KEY=VALUE")
+    *parents, last = key.split(".")
+    node = data
+    for name in parents:
+        node = node.get(name) if isinstance(node, dict) else None
+    if not isinstance(node, dict) or last not in node:
+        raise ConfigError(f"config key '{key}' (override): no such key")
+    node[last] = yaml.safe_load(text)
+
+
+class _ReadSections(dict):
+    """The raw mapping, noting each top-level key read."""
+
+    def __getitem__(self, key):
+        _READ.add(key)
+        return super().__getitem__(key)
+
+    def get(self, key, default=None):
+        _READ.add(key)
+        return super().get(key, default)
+
+
+@dataclass(frozen=True)
+class _RecordingConfig(Config):
+    """A Config noting each section read, through its fields or ``raw``."""
+
+    def __getattribute__(self, name):
+        if name in _SECTIONS:
+            _READ.add(name)
+        return super().__getattribute__(name)
+
+
+_SECTIONS = {f.name for f in dataclasses.fields(Config)} - {"raw"}
+_READ: set[str] = set()
+
+
+def _write_read_sections(path: str) -> None:
+    with open(path, "a") as out:
+        out.writelines(f"{name}\n" for name in sorted(_READ))
 
 
 def from_mapping(data: dict[str, Any]) -> Config:
     """Validate a config mapping (as Snakemake's ``config``) and type it."""
+    data = dict(data)       # a plain copy: typing it reads every section, and means none
     validate(data)
-    return Config(
+    fields = dict(
         seed=data["seed"],
         channel=_build(Channel, data["channel"]),
         gas=_build(Gas, data["gas"]),
@@ -236,5 +305,10 @@ def from_mapping(data: dict[str, Any]) -> Config:
             "report_point": _build(ReportPoint, data["verification"]["report_point"])}),
         validation=_build(Validation, _tuples(data["validation"])),
         exploration=data["exploration"],
-        raw=data,
     )
+    if not os.environ.get(SECTION_LOG):
+        return Config(**fields, raw=data)
+    if not _READ:
+        atexit.register(_write_read_sections, os.environ[SECTION_LOG])
+    _READ.add("<loaded>")
+    return _RecordingConfig(**fields, raw=_ReadSections(data))

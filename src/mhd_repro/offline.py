@@ -41,6 +41,11 @@ from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basi
                        state_features, tensor as t)
 from .plant import Plant, exit_mach_cost, mach_number
 from .portable import sqrt
+from . import outputs
+from .config import PLANT_SECTIONS
+
+CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "offline", "verification")
+"""The config sections this stage reads; its rule tracks exactly these as params."""
 
 
 TRUST_WEIGHT = 100.0
@@ -337,12 +342,11 @@ def run_design(config: Config) -> Design:
             value_rms = fit_value(values[i], w, ctg, settings, gen)
             entry = {"sensor": i + 1, "predictor": fit, "predicted_objective": predicted,
                      "plant_objective": actual, "choked_fraction": float(choked.mean()),
-                     "value_held_out_rms": value_rms, "states": int(len(rows)),
-                     "seconds": round(time.time() - t0, 2)}
+                     "value_held_out_rms": value_rms, "states": int(len(rows))}
             sweep_metrics.append(entry)
             log(f"offline: sweep {sweep + 1} sensor {i + 1}: predicted {predicted:.3f}, "
                 f"plant {actual:.3f}, next-Mach rms {fit['next_mach_rms']:.4f}, "
-                f"V* rms {value_rms:.3f} ({entry['seconds']} s)")
+                f"V* rms {value_rms:.3f} ({time.time() - t0:.2f} s)")
         metrics["sweeps"].append(sweep_metrics)
     return Design(controllers, values, predictors, metrics)
 
@@ -386,18 +390,21 @@ def load_design(config: Config, path: Path):
 
 
 # --- CLI --------------------------------------------------------------------------------
+OUTPUTS = {"design": "design.pt", "metrics": "design_metrics.json"}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"),
-                        help="where design.pt and design_metrics.json go")
+    outputs.add_arguments(parser, OUTPUTS, "results/offline")
 
 
 def run(args) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     torch.set_num_threads(1)
     t0 = time.time()
     design = run_design(config)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    save_design(design, args.out_dir / "design.pt")
+    paths = outputs.paths(args, OUTPUTS)
+    save_design(design, paths["design"])
     metrics = {"design": design.metrics, "points": evaluate(config, design.controllers)}
     rp = config.verification.report_point
     pts = metrics["points"]
@@ -409,11 +416,10 @@ def run(args) -> int:
         "profiles": {kind: Plant(config, kind).profile(rp.altitude_km, rp.mach,
                                                        np.array(pts[kind]["currents"][k]))
                      for kind in Plant.KINDS}}
-    metrics["seconds"] = round(time.time() - t0, 1)
-    (args.out_dir / "design_metrics.json").write_text(json.dumps(metrics, indent=2))
+    paths["metrics"].write_text(json.dumps(metrics, indent=2))
     log(f"offline: design at ({rp.altitude_km} km, M {rp.mach}): exit Mach "
         f"{metrics['report_point']['exit_mach_nominal']:.3f} nominal, "
         f"{metrics['report_point']['exit_mach_actual']:.3f} actual; 9-point mean cost "
         f"{pts['nominal']['mean_cost']:.3f} nominal, {pts['actual']['mean_cost']:.3f} actual "
-        f"({metrics['seconds']} s)")
+        f"({time.time() - t0:.1f} s)")
     return 0

@@ -44,6 +44,14 @@ from .flight import verification_points
 from .gradient import CostGradientKernel
 from .plant import Plant
 from .reference import reference_pass
+from . import outputs
+from .config import PLANT_SECTIONS
+
+CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "verification")
+"""The config sections this stage reads; its rule tracks exactly these as params."""
+
+OUTPUTS = {"metrics": "optimum.json", "currents": "optimum_currents.csv"}
+"""The stage's outputs: name -> file name under --out-dir (load_optimum reads both)."""
 
 UNIFORM_SCAN = 256
 """Log-spaced uniform currents from 0.1 A/m^2 to current_max tried for the start."""
@@ -383,19 +391,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mhd-repro optimum``."""
     parser.add_argument("--config", type=Path, default=None, metavar="PATH",
                         help="experiment config (default config/config.yaml)")
-    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"), metavar="DIR",
-                        help="where optimum.json and optimum_currents.csv go")
+    outputs.add_arguments(parser, OUTPUTS, "results/offline")
 
 
 def run(args: argparse.Namespace) -> int:
     """Solve, re-check and write the true-optimum reference."""
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     start = time.perf_counter()
     metrics, table = solve_optima(config)
     metrics["report_point"] = report_point_profiles(config, Optimum(metrics, table))
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    (args.out_dir / "optimum.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    table.to_csv(args.out_dir / "optimum_currents.csv", index=False)
+    paths = outputs.paths(args, OUTPUTS)
+    paths["metrics"].write_text(json.dumps(metrics, indent=2) + "\n")
+    table.to_csv(paths["currents"], index=False)
     for kind, s in metrics["plants"].items():
         _log(f"{kind}: 9-point mean J {s['mean_cost']:.4f} (reference "
              f"{s['mean_reference_cost']:.4f}), exit M {s['exit_mach_range'][0]:.3f}-"

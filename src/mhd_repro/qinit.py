@@ -24,6 +24,12 @@ from .networks import QNetwork, state_features, tensor as t
 from .offline import load_design, log, sample_inlets
 from .plant import Plant
 from .portable import sqrt
+from . import outputs
+
+CONFIG_SECTIONS = ("channel", "gas", "plasma", "limits", "cost", "integrator", "seed",
+                   "envelope", "offline", "exploration")
+"""The config sections this stage reads; its rule tracks exactly these as params. The
+nominal model only: no actual_plant (a model error leaves the Q initialisation alone)."""
 
 
 def q_samples(config: Config, controllers, values, rng: np.random.Generator, index: int,
@@ -99,19 +105,22 @@ def load_q_networks(path: Path) -> list[QNetwork]:
     return out
 
 
+OUTPUTS = {"q_networks": "q_networks.pt", "metrics": "qinit_metrics.json"}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
-    parser.add_argument("--out-dir", type=Path, default=Path("results/offline"))
+    outputs.add_arguments(parser, OUTPUTS, "results/offline")
 
 
 def run(args) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     torch.set_num_threads(1)
     t0 = time.time()
     q_networks, metrics = initialise_q_networks(config, args.design)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    save_q_networks(q_networks, args.out_dir / "q_networks.pt")
-    out = {"sensors": metrics, "seconds": round(time.time() - t0, 1)}
-    (args.out_dir / "qinit_metrics.json").write_text(json.dumps(out, indent=2))
-    log(f"qinit: done ({out['seconds']} s)")
+    paths = outputs.paths(args, OUTPUTS)
+    save_q_networks(q_networks, paths["q_networks"])
+    paths["metrics"].write_text(json.dumps({"sensors": metrics}, indent=2))
+    log(f"qinit: done ({time.time() - t0:.1f} s)")
     return 0

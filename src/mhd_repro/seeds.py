@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from . import outputs
 from .cases import CASE_KEYS as CASES
 from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 from .sweeps import add_run_arguments, collect, parse_runs
@@ -152,16 +153,18 @@ def readme_columns(seeds: int, main_seed: int) -> dict[str, tuple[str, str]]:
             "paper": ("paper (Sec. VI)", "{}"), "inside": ("paper inside", "{}")}
 
 
-def write_tables(runs: pd.DataFrame, main_seed: int, runs_path: Path, out_dir: Path
+OUTPUTS = {"runs": "runs.csv", "csv": "seeds.csv", "markdown": "seeds.md"}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
+def write_tables(runs: pd.DataFrame, main_seed: int, paths: dict[str, Path]
                  ) -> dict[str, Path]:
-    """Write ``runs_path`` (the per-seed runs), ``seeds.csv`` and ``seeds.md``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    runs_path.parent.mkdir(parents=True, exist_ok=True)
+    """Write the per-seed runs, the statistics as CSV and as Markdown to ``paths``
+    (:data:`OUTPUTS`' names)."""
     table = statistics(runs, main_seed)
-    paths = {"runs": runs_path, "csv": out_dir / "seeds.csv", "md": out_dir / "seeds.md"}
-    runs.drop(columns=["seconds", "run_dir"]).to_csv(paths["runs"], index=False)
+    runs.drop(columns=["run_dir"]).to_csv(paths["runs"], index=False)
     table.to_csv(paths["csv"], index=False)
-    paths["md"].write_text(to_markdown(readme_table(table, main_seed),
+    paths["markdown"].write_text(to_markdown(readme_table(table, main_seed),
                                        readme_columns(runs.seed.nunique(), main_seed)))
     return paths
 
@@ -171,13 +174,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.add_argument("--main-seed", type=int, required=True,
                         help="the config's seed (the run the figures draw)")
-    parser.add_argument("--runs-out", type=Path, default=Path("results/seeds/runs.csv"))
-    parser.add_argument("--out-dir", type=Path, default=Path("results/tables"), metavar="DIR")
+    outputs.add_arguments(parser, OUTPUTS, None)
 
 
 def run(args) -> int:
     runs = collect(parse_runs(args))
-    paths = write_tables(runs, args.main_seed, args.runs_out, args.out_dir)
+    paths = write_tables(runs, args.main_seed, outputs.paths(args, OUTPUTS))
     print(f"seeds: {runs.seed.nunique()} seeds -> " + ", ".join(map(str, paths.values())))
-    print(paths["md"].read_text())
+    print(paths["markdown"].read_text())
     return 0

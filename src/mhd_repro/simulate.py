@@ -147,7 +147,7 @@ def _human(args, result: dict, config: Config, currents: np.ndarray) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     check_flight_condition(args.altitude, args.mach)
     currents = read_currents(args.current, config)
     plant = Plant(config, args.plant)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import outputs
 from .cases import CASE_KEYS as CASES
 from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 from .tables import CASE_NAMES, to_markdown
@@ -76,7 +77,6 @@ def read_run(seed: int, factor: float, case: str, run_dir: str | Path) -> dict:
         "optimum_mean_cost": optimum.get("mean_cost", np.nan),
         "gap_closed": metrics.get("gap_closed", np.nan),
         "choked_episodes": metrics.get("choked_episodes", np.nan),
-        "seconds": metrics.get("seconds", np.nan),
         "run_dir": str(run_dir),
     }
 
@@ -191,16 +191,19 @@ README_COLUMNS = {
 """Header of each column of ``summary.md``."""
 
 
-def write_tables(runs: pd.DataFrame, exit_mach_target: float, out_dir: Path,
+OUTPUTS = {"runs": "runs.csv", "summary": "summary.csv", "markdown": "summary.md"}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
+def write_tables(runs: pd.DataFrame, exit_mach_target: float, paths: dict[str, Path],
                  main_factor: float | None = None) -> dict[str, Path]:
-    """Write ``runs.csv``, ``summary.csv`` and ``summary.md`` into ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """Write the runs, the summary as CSV and as Markdown to ``paths`` (:data:`OUTPUTS`'
+    names)."""
     summary = summarise(runs, exit_mach_target)
-    paths = {name: out_dir / name for name in ("runs.csv", "summary.csv", "summary.md")}
-    runs.to_csv(paths["runs.csv"], index=False)
-    summary.to_csv(paths["summary.csv"], index=False)
+    runs.to_csv(paths["runs"], index=False)
+    summary.to_csv(paths["summary"], index=False)
     columns = {name: (header, "{}") for name, header in README_COLUMNS.items()}
-    paths["summary.md"].write_text(to_markdown(readme_table(summary, main_factor), columns))
+    paths["markdown"].write_text(to_markdown(readme_table(summary, main_factor), columns))
     return paths
 
 
@@ -236,12 +239,13 @@ def parse_runs(args, known=CASES) -> list[tuple[int, float, str, Path]]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--out-dir", type=Path, default=Path("results/sweeps"), metavar="DIR")
+    outputs.add_arguments(parser, OUTPUTS, "results/sweeps")
 
 
 def run(args) -> int:
     runs = collect(parse_runs(args))
-    paths = write_tables(runs, args.exit_mach_target, args.out_dir, args.main_factor)
+    paths = write_tables(runs, args.exit_mach_target, outputs.paths(args, OUTPUTS),
+                         args.main_factor)
     print(f"sweep: {len(runs)} runs -> " + ", ".join(str(p) for p in paths.values()))
-    print(paths["summary.md"].read_text())
+    print(paths["markdown"].read_text())
     return 0

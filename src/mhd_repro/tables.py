@@ -16,7 +16,11 @@ import pandas as pd
 from .cases import CASE_KEYS as CASES
 from .cases import CASES as CASE_INFO
 from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE, PAPER_TABLE_I
+from . import outputs
 from .config import Config, load_config
+
+CONFIG_SECTIONS = ("cost",)
+"""The config sections this stage reads; its rule tracks exactly these as params."""
 
 CASE_NAMES = {key: case.label for key, case in CASE_INFO.items()}
 """Row names of the tables (``Case 1, simultaneous``)."""
@@ -141,21 +145,26 @@ RESULTS_COLUMNS = {
 """Markdown header and format of each column."""
 
 
-def write_tables(config: Config, metrics: dict[str, dict], optimum: dict, out_dir: Path
-                 ) -> dict[str, Path]:
-    """Write ``table1_cost_weights`` and ``results`` as ``.csv`` and ``.md`` in ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+OUTPUTS = {"table_i_csv": "table1_cost_weights.csv", "table_i_md": "table1_cost_weights.md",
+           "results_csv": "results.csv", "results_md": "results.md"}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
+def write_tables(config: Config, metrics: dict[str, dict], optimum: dict,
+                 paths: dict[str, Path]) -> dict[str, Path]:
+    """Write ``table1_cost_weights`` and ``results`` as CSV and Markdown to ``paths``
+    (:data:`OUTPUTS`' names); returns the Markdown files."""
     results = results_table(metrics, optimum)
     shown = results.assign(exit_mach_9_points=[
         None if pd.isna(lo) else f"{lo:.3f}-{hi:.3f}"
         for lo, hi in zip(results["exit_mach_min"], results["exit_mach_max"])])
     written = {}
     for name, table, markdown in [
-            ("table1_cost_weights", table_i(config), to_markdown(table_i(config), TABLE_I_COLUMNS)),
+            ("table_i", table_i(config), to_markdown(table_i(config), TABLE_I_COLUMNS)),
             ("results", results, to_markdown(shown, RESULTS_COLUMNS))]:
-        table.to_csv(out_dir / f"{name}.csv", index=False)
-        (out_dir / f"{name}.md").write_text(markdown)
-        written[name] = out_dir / f"{name}.md"
+        table.to_csv(paths[f"{name}_csv"], index=False)
+        paths[f"{name}_md"].write_text(markdown)
+        written[name] = paths[f"{name}_md"]
     return written
 
 
@@ -167,13 +176,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f"results/online/{case}/metrics.json")
     parser.add_argument("--optimum", type=Path, required=True, metavar="JSON",
                         help="results/offline/optimum.json")
-    parser.add_argument("--out-dir", type=Path, default=Path("results/tables"), metavar="DIR")
+    outputs.add_arguments(parser, OUTPUTS, "results/tables")
 
 
 def run(args) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     metrics = {case: json.loads(getattr(args, case).read_text()) for case in CASES}
     optimum = json.loads(args.optimum.read_text())
-    for path in write_tables(config, metrics, optimum, args.out_dir).values():
+    for path in write_tables(config, metrics, optimum, outputs.paths(args, OUTPUTS)).values():
         print(f"tables: wrote {path} (and .csv)")
     return 0

@@ -36,6 +36,10 @@ from .config import Config, from_mapping, load_config
 from .flight import verification_points
 from .plant import Plant, mach_number, total_enthalpy
 from .reference import reference_pass
+from .config import PLANT_SECTIONS
+
+CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "verification", "validation")
+"""The config sections this stage reads; its rule tracks exactly these as params."""
 
 CURRENT_RANGE = (1.0, 100.0)
 """A/m^2: random profiles are drawn log-uniform in this range (the stiff regime)."""
@@ -195,7 +199,7 @@ def convergence_study(config: Config, altitude_km: float, mach: float, currents:
         it = config.integrator
         scaled = dataclasses.replace(it, relaxation_fraction=it.relaxation_fraction * 2.0 ** -k,
                                      transient_fraction=it.transient_fraction * 2.0 ** -k)
-        plant = Plant(dataclasses.replace(config, integrator=scaled), kind)
+        plant = Plant(config.replace(integrator=scaled), kind)
         seg = plant.propagate(inlet, currents[None])
         exit_mach = mach_number(seg.end_state, plant.gamma)[0]
         mean_step.append(config.channel.length / seg.steps[0])
@@ -280,13 +284,14 @@ def plant_summary(plant: Plant, cases: dict[str, np.ndarray], tolerance: float,
     residuals = conservation_residuals(plant, inlet, cases["currents"])
     summary["mass_flux_max_rel_deviation"] = float(residuals["mass_flux"].max())
     summary["energy_max_rel_residual"] = float(residuals["energy"].max())
-    summary["plant_passes_per_s"] = comparison["plant_passes_per_s"]
-    summary["reference_passes_per_s"] = comparison["reference_passes_per_s"]
-    summary["speedup"] = comparison["plant_passes_per_s"] / comparison["reference_passes_per_s"]
+    # Speeds go to the log, not the metrics: a committed result must not change when
+    # only the machine's load does (the benchmark is `mhd-repro bench`).
     log(f"  {plant.kind}: max |dM_exit| = {summary['exit_mach_max_abs_error']:.2e}, "
         f"choke disagreements {summary['choke_disagreements']}, "
         f"mass flux {summary['mass_flux_max_rel_deviation']:.1e}, "
-        f"energy {summary['energy_max_rel_residual']:.1e}")
+        f"energy {summary['energy_max_rel_residual']:.1e}; "
+        f"{comparison['plant_passes_per_s']:.0f} passes/s against the reference's "
+        f"{comparison['reference_passes_per_s']:.1f}")
     scatter = {"mean_current": cases["currents"].mean(axis=1),
                "uniform": cases["uniform"], "choked": comparison["plant"].choked,
                "error": np.abs(comparison["plant"].exit_mach
@@ -340,12 +345,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the stage; exit status 1 if the plant misses a tolerance or a choke flag."""
     start = time.perf_counter()
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     metrics, figure_data = validate(config)
-    metrics["wall_time_s"] = time.perf_counter() - start
     for path in (args.json_out, args.figure_data):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json_out).write_text(json.dumps(metrics, indent=2) + "\n")
     Path(args.figure_data).write_text(json.dumps(plain(figure_data), allow_nan=False) + "\n")
-    log(f"wrote {args.json_out} and {args.figure_data} in {metrics['wall_time_s']:.1f} s")
+    log(f"wrote {args.json_out} and {args.figure_data} in {time.perf_counter() - start:.1f} s")
     return 0 if metrics["within_tolerance"] and metrics["choke_disagreements"] == 0 else 1

@@ -19,14 +19,16 @@ rule baseline:
         code=code("baselines.stage"),
         design=lambda wildcards: seed_design(wildcards.seed),
         optimum=rules.optimum.output.metrics,
-        # the seed's instance config (ancient: the params below track what it says)
-        config=ancient(seed_config_file("{seed}")),
+        optimum_currents=rules.optimum.output.currents,
     output:
         metrics=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/metrics.json",
         flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/flight_log.csv",
         networks=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/networks.pt",
     params:
         passes=lookup(dpath="baselines/passes", within=config),
+        config_file=CONFIG_FILE,
+        outputs=output_options,
+        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
         values=lambda wildcards: {name: instance_config(wildcards.seed, MAIN_FACTOR)[name]
                                   for name in BASELINE_SECTIONS},
     resources:
@@ -37,8 +39,8 @@ rule baseline:
         "benchmarks/baselines/seed{seed}/{method}.tsv"
     shell:
         "NUMBA_NUM_THREADS=1 python -m mhd_repro baseline {wildcards.method} "
-        "--config {input.config} --design {input.design} "
-        "--optimum-dir $(dirname {input.optimum}) --out-dir $(dirname {output.metrics}) "
+        "--config {params.config_file} {params.overrides} --design {input.design} "
+        "--optimum-dir $(dirname {input.optimum}) {params.outputs} "
         "> {log} 2>&1"
 
 
@@ -60,12 +62,13 @@ rule baseline_table:
         runs=lambda wildcards: baseline_run_arguments(),
         seeds=len(SEEDS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
     localrule: True
     log:
         "logs/baselines/table.log",
     shell:
         "python -m mhd_repro baseline-table {params.runs} --exit-mach-target {params.target} "
-        "--runs-out {output.runs} --out-dir $(dirname {output.csv}) > {log} 2>&1"
+        "{params.outputs} > {log} 2>&1"
 
 
 rule figure_baselines:

@@ -3,10 +3,8 @@
 
 BASELINE_METHODS = ["model_based", "spsa"]      # src/mhd_repro/baselines/stage.py
 BASELINES_DIR = "results/baselines"
-# What a baseline run reads of the config: the plant, the flight and its verification,
-# the off-line perturbation it flies its models with, and its own section.
-BASELINE_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "offline", "online",
-                     "verification", "baselines")
+# What a baseline run reads of the config (baselines/stage.py's CONFIG_SECTIONS).
+BASELINE_SECTIONS = declared_sections("baselines.stage", src="src")
 BASELINE_RUNS = SEED_RUNS + [(s, MAIN_FACTOR, m) for s in SEEDS for m in BASELINE_METHODS]
 """Cases 1-3 and the baselines over the seeds: (seed, factor label, method)."""
 

@@ -5,7 +5,7 @@ import yaml
 
 try:
     from mhd_repro.cases import CASES as CASE_INFO
-    from mhd_repro.code_inputs import code_inputs
+    from mhd_repro.code_inputs import code_inputs, declared_sections
     from mhd_repro.config import from_mapping
 except ImportError as err:
     raise ImportError(f"{err}: install the package first, pip install -e .") from None
@@ -37,10 +37,16 @@ def code(entry):
     return code_inputs(entry, src="src")
 
 
-def sections(*names):
-    """Config sections as a params mapping: a changed value there reruns the rule."""
-    return {name: lookup(dpath=name, within=config) for name in names}
+def output_options(wildcards, output):
+    """`--output NAME=PATH` for each of the rule's named outputs: the stage writes where
+    the rule says (its OUTPUTS name the same files), not where a convention puts them."""
+    return " ".join(f"--output {name}={path}" for name, path in output.items())
 
 
-# The config sections every plant computation depends on.
-PLANT_SECTIONS = ("channel", "gas", "plasma", "limits", "actual_plant", "cost", "integrator")
+def sections(entry):
+    """The config sections stage module `entry` declares it reads (its CONFIG_SECTIONS,
+    read statically like the code inputs), as a params mapping: a changed value there
+    reruns the rule. tests/test_workflow.py runs every stage and fails if one reads a
+    section it does not declare."""
+    return {name: lookup(dpath=name, within=config)
+            for name in declared_sections(entry, src="src")}

@@ -81,7 +81,7 @@ rule figure_profiles:
     params:
         config_file=CONFIG_FILE,
         case=lambda wildcards: CASE_OF_FIGURE[wildcards.figure],
-        values=sections("cost"),
+        values=sections("plots.online"),
     log:
         "logs/figures/{figure}_profiles.log",
     shell:
@@ -101,7 +101,7 @@ rule figure_offline_design:
                category="Off-line design"),
     params:
         config_file=CONFIG_FILE,
-        values=sections("cost"),
+        values=sections("plots.offline"),
     log:
         "logs/figures/offline_design.log",
     shell:
@@ -127,12 +127,12 @@ rule tables:
         results_md="results/tables/results.md",
     params:
         config_file=CONFIG_FILE,
-        out_dir=lambda wildcards, output: Path(output.results_md).parent,
-        values=sections("cost"),
+        outputs=output_options,
+        values=sections("tables"),
     log:
         "logs/figures/tables.log",
     shell:
         "python -m mhd_repro tables --config {params.config_file} "
         "--simultaneous {input.simultaneous} --sequential {input.sequential} "
         "--bootstrapped {input.bootstrapped} --optimum {input.optimum} "
-        "--out-dir {params.out_dir} > {log} 2>&1"
+        "{params.outputs} > {log} 2>&1"

@@ -3,8 +3,6 @@
 # apart from the rules, as `snakemake --lint` asks.
 
 import copy
-import os
-import re
 
 
 def factor_label(factor):
@@ -26,49 +24,21 @@ wildcard_constraints:
 
 
 def instance_config(seed, factor):
-    """The experiment's config with the seed and the actual plant's model error replaced.
-
-    The seed and sweep lists are no part of one experiment: leaving them out means that
-    adding a seed changes no existing instance's config.
-    """
-    data = copy.deepcopy({key: value for key, value in config.items()
-                          if key not in ("sweep", "seeds")})
+    """The experiment's config with the seed and the actual plant's model error replaced:
+    what an instance's stages read (the main config file with instance_overrides)."""
+    data = copy.deepcopy(config)
     data["seed"] = int(seed)
     data["actual_plant"]["recombination_factor"] = float(factor)
     return data
 
 
-def write_instance_config(data, path, log=None):
-    """Write one instance's config file, checked by the package as a stage will read it
-    (through a temporary file: a job reading it never sees half of it)."""
-    from_mapping(data)
-    path = Path(path)
-    part = path.with_name(f".{path.name}.{os.getpid()}")
-    part.write_text(yaml.safe_dump(data, sort_keys=False))
-    os.replace(part, path)
-    if log is not None:
-        Path(log).write_text(f"{path}: seed {data['seed']}, recombination factor "
-                             f"{data['actual_plant']['recombination_factor']}\n")
-
-
-def refresh_instance_configs(pattern, parse):
-    """Rewrite, as the workflow is read, every existing instance config file matching
-    `pattern` whose content is no longer the experiment's config for its (seed, factor) =
-    parse(match).
-
-    Why not by the config rules: a needrun job masks its descendants' own rerun checks,
-    and Snakemake then skips a descendant whose only link to it is an ancient() input.
-    If the config rule reran on a config edit, a job tracking the edited section by
-    params would rerun one invocation late. The config rules therefore only create
-    missing files; the jobs reading them rerun on their own params.
-    """
-    for path in sorted(Path().glob(pattern)):
-        match = re.fullmatch(r".*seed(\d+)(?:_beta([\d.]+))?\.yaml", path.name)
-        if match is None:
-            continue
-        data = instance_config(*parse(match))
-        if yaml.safe_load(path.read_text()) != data:
-            write_instance_config(data, path)
+def instance_overrides(seed, factor):
+    """The command-line options that make a stage read the experiment's config file as
+    instance (seed, factor): no config file per instance is written, so nothing is
+    written while the workflow is read and an edit of the config reaches every instance
+    in the same invocation."""
+    return (f"--set seed={int(seed)} "
+            f"--set actual_plant.recombination_factor={float(factor)!r}")
 
 
 def instance_sections(rule, seed, factor):
@@ -96,10 +66,6 @@ def seed_root(seed):
     """Where a seed's chain writes at the experiment's model error: the main rules'
     results for the config's seed, results/seeds/seed{seed} for the others."""
     return "results" if int(seed) == MAIN_SEED else f"{SEEDS_DIR}/seed{seed}"
-
-
-def seed_config_file(seed):
-    return f"{SEEDS_DIR}/configs/seed{seed}.yaml"
 
 
 def seed_design(seed):

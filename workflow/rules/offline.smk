@@ -13,9 +13,9 @@ rule optimum:
         currents="results/offline/optimum_currents.csv",
     params:
         config_file=CONFIG_FILE,
-        out_dir=lambda wildcards, output: Path(output.metrics).parent,
-        seed=lookup(dpath="seed", within=config),
-        values=sections(*PLANT_SECTIONS, "verification"),
+        overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
+        outputs=output_options,
+        values=sections("optimum"),
     threads: 2
     resources:
         cpus_per_task=2, mem_mb=1000, runtime=10,
@@ -25,7 +25,8 @@ rule optimum:
         "benchmarks/offline/optimum.tsv"
     shell:
         "NUMBA_NUM_THREADS={threads} python -m mhd_repro optimum "
-        "--config {params.config_file} --out-dir {params.out_dir} > {log} 2>&1"
+        "--config {params.config_file} {params.overrides} {params.outputs} "
+        "> {log} 2>&1"
 
 
 rule offline_design:
@@ -40,8 +41,9 @@ rule offline_design:
         metrics="results/offline/design_metrics.json",
     params:
         config_file=CONFIG_FILE,
-        out_dir=lambda wildcards, output: Path(output.metrics).parent,
-        values=sections(*PLANT_SECTIONS, "seed", "envelope", "offline", "verification"),
+        overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
+        outputs=output_options,
+        values=sections("offline"),
     resources:
         cpus_per_task=1, mem_mb=2500, runtime=20,   # measured: 1.2 GB, 60 s
     log:
@@ -50,7 +52,7 @@ rule offline_design:
         "benchmarks/offline/design.tsv"
     shell:
         "NUMBA_NUM_THREADS=1 python -m mhd_repro offline --config {params.config_file} "
-        "--out-dir {params.out_dir} > {log} 2>&1"
+        "{params.overrides} {params.outputs} > {log} 2>&1"
 
 
 rule q_init:
@@ -64,8 +66,9 @@ rule q_init:
         metrics="results/offline/qinit_metrics.json",
     params:
         config_file=CONFIG_FILE,
-        out_dir=lambda wildcards, output: Path(output.metrics).parent,
-        values=sections(*PLANT_SECTIONS, "seed", "envelope", "offline", "exploration"),
+        overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
+        outputs=output_options,
+        values=sections("qinit"),
     resources:
         cpus_per_task=1, mem_mb=1000, runtime=10,   # measured: 0.5 GB, 11 s
     log:
@@ -74,4 +77,4 @@ rule q_init:
         "benchmarks/offline/qinit.tsv"
     shell:
         "NUMBA_NUM_THREADS=1 python -m mhd_repro qinit --config {params.config_file} "
-        "--design {input.design} --out-dir {params.out_dir} > {log} 2>&1"
+        "{params.overrides} --design {input.design} {params.outputs} > {log} 2>&1"

@@ -17,6 +17,7 @@ rule online:
         design=rules.offline_design.output.design,
         q_networks=rules.q_init.output.q_networks,
         optimum=rules.optimum.output.metrics,
+        optimum_currents=rules.optimum.output.currents,
     output:
         metrics="results/online/{case}/metrics.json",
         verification="results/online/{case}/verification.csv",
@@ -24,8 +25,9 @@ rule online:
         networks="results/online/{case}/networks.pt",
     params:
         config_file=CONFIG_FILE,
-        out_dir=lambda wildcards, output: Path(output.metrics).parent,
-        values=sections(*PLANT_SECTIONS, "seed", "exploration", "online", "verification"),
+        overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
+        outputs=output_options,
+        values=sections("online.stage"),
     resources:
         cpus_per_task=1, mem_mb=1500, runtime=20,   # measured: 0.6 GB, 10-35 s
     log:
@@ -34,6 +36,6 @@ rule online:
         "benchmarks/online/{case}.tsv"
     shell:
         "NUMBA_NUM_THREADS=1 python -m mhd_repro online {wildcards.case} "
-        "--config {params.config_file} --design {input.design} "
+        "--config {params.config_file} {params.overrides} --design {input.design} "
         "--q-networks {input.q_networks} --optimum-dir $(dirname {input.optimum}) "
-        "--out-dir {params.out_dir} > {log} 2>&1"
+        "{params.outputs} > {log} 2>&1"

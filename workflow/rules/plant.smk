@@ -13,7 +13,7 @@ rule plant_validation:
         figure_data="results/plant/validation_figure.json",
     params:
         config_file=CONFIG_FILE,
-        values=sections(*PLANT_SECTIONS, "validation"),
+        values=sections("validation"),
     threads: 2
     resources:
         cpus_per_task=2, mem_mb=1000, runtime=10,

@@ -11,36 +11,19 @@
 include: "instances.smk"
 
 
-# Existing instance configs are brought up to date as the workflow is read; the rule
-# only creates missing ones (see refresh_instance_configs for why).
-refresh_instance_configs(f"{SEEDS_DIR}/configs/seed*.yaml",
-                         lambda match: (match.group(1), MAIN_FACTOR))
-
-
-rule seed_config:
-    message:
-        "Seed config: seed {wildcards.seed}, the experiment's model error"
-    output:
-        f"{SEEDS_DIR}/configs/seed{{seed}}.yaml",
-    localrule: True
-    log:
-        "logs/seeds/configs/seed{seed}.log",
-    run:
-        write_instance_config(instance_config(wildcards.seed, MAIN_FACTOR), output[0], log[0])
-
-
-# Like the sweep's, these rules track the config by params: the instance file is
-# ancient(), so rewriting it (after editing the seed list) reruns nothing.
+# Each instance runs its main rule's command on the experiment's config file with the
+# seed replaced on the command line (instance_overrides); like the main rules, it tracks
+# the config sections its stage reads, taken from the instance's config, as params.
 use rule offline_design as seed_offline_design with:
     message:
         "Seed {wildcards.seed}: off-line design on the nominal model"
     input:
-        **inherited_input("offline_design", config=ancient(seed_config_file("{seed}"))),
+        **inherited_input("offline_design"),
     output:
         design=f"{SEEDS_DIR}/seed{{seed}}/offline/design.pt",
         metrics=f"{SEEDS_DIR}/seed{{seed}}/offline/design_metrics.json",
     params:
-        config_file=lambda wildcards, input: input.config,
+        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
         values=lambda wildcards: instance_sections("offline_design", wildcards.seed,
                                                    MAIN_FACTOR),
     log:
@@ -53,13 +36,12 @@ use rule q_init as seed_q_init with:
     message:
         "Seed {wildcards.seed}: Q-network initialisation (Eq. 7)"
     input:
-        **inherited_input("q_init", design=rules.seed_offline_design.output.design,
-                          config=ancient(seed_config_file("{seed}"))),
+        **inherited_input("q_init", design=rules.seed_offline_design.output.design),
     output:
         q_networks=f"{SEEDS_DIR}/seed{{seed}}/offline/q_networks.pt",
         metrics=f"{SEEDS_DIR}/seed{{seed}}/offline/qinit_metrics.json",
     params:
-        config_file=lambda wildcards, input: input.config,
+        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
         values=lambda wildcards: instance_sections("q_init", wildcards.seed, MAIN_FACTOR),
     log:
         "logs/seeds/seed{seed}/q_init.log",
@@ -72,15 +54,14 @@ use rule online as seed_online with:
         "Seed {wildcards.seed}: on-line Q-learning, {wildcards.case} case"
     input:
         **inherited_input("online", design=rules.seed_offline_design.output.design,
-                          q_networks=rules.seed_q_init.output.q_networks,
-                          config=ancient(seed_config_file("{seed}"))),
+                          q_networks=rules.seed_q_init.output.q_networks),
     output:
         metrics=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/metrics.json",
         verification=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/verification.csv",
         flight_log=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/flight_log.csv",
         networks=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/networks.pt",
     params:
-        config_file=lambda wildcards, input: input.config,
+        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
         values=lambda wildcards: instance_sections("online", wildcards.seed, MAIN_FACTOR),
     log:
         "logs/seeds/seed{seed}/{case}.log",
@@ -109,13 +90,13 @@ rule seed_statistics:
         seeds=len(SEEDS),
         main_seed=MAIN_SEED,
         target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
     localrule: True
     log:
         "logs/seeds/statistics.log",
     shell:
         "python -m mhd_repro seed-statistics {params.runs} --exit-mach-target {params.target} "
-        "--main-seed {params.main_seed} --runs-out {output.runs} "
-        "--out-dir $(dirname {output.csv}) > {log} 2>&1"
+        "--main-seed {params.main_seed} {params.outputs} > {log} 2>&1"
 
 
 rule figure_learning_curves:
@@ -156,9 +137,10 @@ rule claims:
         runs=lambda wildcards: run_arguments(SEED_RUNS),
         seeds=len(SEEDS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
     localrule: True
     log:
         "logs/seeds/claims.log",
     shell:
         "python -m mhd_repro claims {params.runs} --exit-mach-target {params.target} "
-        "--out-dir $(dirname {output.csv}) --per-seed-out {output.per_seed} > {log} 2>&1"
+        "{params.outputs} > {log} 2>&1"

@@ -10,15 +10,16 @@ SWEEP_FACTORS = sorted({factor_label(f) for f in SWEEP["recombination_factors"]}
                        key=float)
 
 
-def instance_file(seed, factor):
-    return f"{SWEEP_DIR}/configs/seed{seed}_beta{factor}.yaml"
-
-
 def sweep_optimum(factor):
     """The actual plant's optimum at a model error: the main one at the experiment's."""
     if factor_label(factor) == MAIN_FACTOR:
         return "results/offline/optimum.json"
     return f"{SWEEP_DIR}/beta{factor_label(factor)}/optimum/optimum.json"
+
+
+def sweep_optimum_currents(factor):
+    """The optimum's 100 currents per point, beside sweep_optimum(factor)."""
+    return sweep_optimum(factor).replace("optimum.json", "optimum_currents.csv")
 
 
 SWEEP_RUNS = [(s, f, c) for s in SWEEP_SEEDS for f in SWEEP_FACTORS for c in CASES]

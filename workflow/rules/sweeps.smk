@@ -20,38 +20,19 @@
 include: "sweep_common.smk"
 
 
-# Existing instance configs are brought up to date as the workflow is read; the rule
-# only creates missing ones (see refresh_instance_configs in instances.smk for why).
-refresh_instance_configs(f"{SWEEP_DIR}/configs/seed*_beta*.yaml",
-                         lambda match: (match.group(1), match.group(2)))
-
-
-rule sweep_config:
-    message:
-        "Sweep config: seed {wildcards.seed}, recombination factor {wildcards.factor}"
-    output:
-        f"{SWEEP_DIR}/configs/seed{{seed}}_beta{{factor}}.yaml",
-    localrule: True
-    log:
-        "logs/sweeps/configs/seed{seed}_beta{factor}.log",
-    run:
-        write_instance_config(instance_config(wildcards.seed, wildcards.factor), output[0],
-                              log[0])
-
-
-# The rules below track the config by params, as the main rules do: the instance file is
-# ancient(), so rewriting it (e.g. after editing the sweep lists) reruns nothing.
+# Each instance runs its main rule's command on the experiment's config file with the
+# seed and the model error replaced on the command line (instance_overrides), and tracks
+# the config sections its stage reads, taken from the instance's config, as params.
 use rule optimum as sweep_optimum with:
     message:
         "Sweep: true optimum of the 100 currents, recombination factor {wildcards.factor}"
     input:
-        **inherited_input("optimum", config=ancient(instance_file(MAIN_SEED, "{factor}"))),
+        **inherited_input("optimum"),
     output:
         metrics=f"{SWEEP_DIR}/beta{{factor}}/optimum/optimum.json",
         currents=f"{SWEEP_DIR}/beta{{factor}}/optimum/optimum_currents.csv",
     params:
-        config_file=lambda wildcards, input: input.config,
-        seed=MAIN_SEED,
+        overrides=lambda wildcards: instance_overrides(MAIN_SEED, wildcards.factor),
         values=lambda wildcards: instance_sections("optimum", MAIN_SEED, wildcards.factor),
     log:
         "logs/sweeps/beta{factor}/optimum.log",
@@ -67,14 +48,14 @@ use rule online as sweep_online with:
         **inherited_input("online", design=lambda w: seed_design(w.seed),
                           q_networks=lambda w: seed_q_networks(w.seed),
                           optimum=lambda w: sweep_optimum(w.factor),
-                          config=ancient(instance_file("{seed}", "{factor}"))),
+                          optimum_currents=lambda w: sweep_optimum_currents(w.factor)),
     output:
         metrics=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/metrics.json",
         verification=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/verification.csv",
         flight_log=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/flight_log.csv",
         networks=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/networks.pt",
     params:
-        config_file=lambda wildcards, input: input.config,
+        overrides=lambda wildcards: instance_overrides(wildcards.seed, wildcards.factor),
         values=lambda wildcards: instance_sections("online", wildcards.seed, wildcards.factor),
     log:
         "logs/sweeps/seed{seed}_beta{factor}/{case}.log",
@@ -96,13 +77,13 @@ rule sweep_tables:
         runs=lambda wildcards: run_arguments(SWEEP_RUNS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
         main_factor=MAIN_FACTOR,
+        outputs=output_options,
     localrule: True
     log:
         "logs/sweeps/tables.log",
     shell:
         "python -m mhd_repro sweep-tables {params.runs} --exit-mach-target {params.target} "
-        "--main-factor {params.main_factor} --out-dir $(dirname {output.summary}) "
-        "> {log} 2>&1"
+        "--main-factor {params.main_factor} {params.outputs} > {log} 2>&1"
 
 
 rule sweep_figures:
@@ -116,17 +97,18 @@ rule sweep_figures:
     output:
         seeds="figures/sweeps/exit_mach_seeds.png",
         model_error="figures/sweeps/exit_mach_model_error.png",
-        bands=expand("figures/sweeps/q_band_{case}.png", case=CASES),
+        **{f"q_band_{case}": f"figures/sweeps/q_band_{case}.png" for case in CASES},
     params:
         runs=lambda wildcards: run_arguments(SWEEP_RUNS),
         main_factor=MAIN_FACTOR,
         target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
     localrule: True
     log:
         "logs/sweeps/figures.log",
     shell:
         "python -m mhd_repro plot-sweeps {params.runs} --main-factor {params.main_factor} "
-        "--exit-mach-target {params.target} --out-dir $(dirname {output.seeds}) > {log} 2>&1"
+        "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
 
 
 rule sweep:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .. import outputs
 from ..cases import CASE_KEYS, CASES
 from ..sweeps import add_run_arguments, parse_runs, read_metrics
 from ..tables import to_markdown
@@ -84,19 +85,21 @@ def readme_table(summary: pd.DataFrame) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
-    parser.add_argument("--runs-out", type=Path, required=True, help="the per-run CSV")
-    parser.add_argument("--out-dir", type=Path, default=Path("results/tables"), metavar="DIR")
+    outputs.add_arguments(parser, OUTPUTS, None)
+
+
+OUTPUTS = {"runs": "runs.csv", "csv": "baselines.csv", "markdown": "baselines.md"}
+"""The stage's outputs: name -> file name under --out-dir."""
 
 
 def run(args) -> int:
     runs = pd.DataFrame([read_run(seed, method, run_dir)
                          for seed, _, method, run_dir in parse_runs(args, METHODS)])
     summary = summarise(runs)
-    args.runs_out.parent.mkdir(parents=True, exist_ok=True)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    runs.to_csv(args.runs_out, index=False)
-    summary.to_csv(args.out_dir / "baselines.csv", index=False)
+    paths = outputs.paths(args, OUTPUTS)
+    runs.to_csv(paths["runs"], index=False)
+    summary.to_csv(paths["csv"], index=False)
     table = readme_table(summary)
-    (args.out_dir / "baselines.md").write_text(table)
+    paths["markdown"].write_text(table)
     print(table)
     return 0

@@ -1,6 +1,7 @@
 """The baselines' command: fly one baseline over Case 1's flight and write its results.
 
-Outputs under ``--out-dir`` (``results/baselines/seed<s>/<method>``): ``flight_log.csv``,
+Outputs (:data:`OUTPUTS`, under ``--out-dir``, default ``results/baselines/seed<s>/<method>``,
+or each by ``--output NAME=PATH``): ``flight_log.csv``,
 ``metrics.json`` (as an on-line case's: before, after, the learning curve of the
 verification every 30 passes, the optimum and the gap closed) and the final controllers
 ``networks.pt`` (not committed).
@@ -11,15 +12,25 @@ from __future__ import annotations
 import argparse
 import copy
 import math
+import time
 from pathlib import Path
 
 import torch
 
-from ..config import load_config
+from .. import outputs
+from ..config import PLANT_SECTIONS, load_config
 from ..offline import load_design
 from ..online.common import Learner, case_rng, finish
+from ..online.stage import OUTPUTS as ONLINE_OUTPUTS
 from ..online.stage import add_optimum, save
 from . import redesign, spsa
+
+CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "offline", "online",
+                   "verification", "baselines")
+"""The config sections this stage reads; its rule tracks exactly these as params."""
+
+OUTPUTS = {name: file for name, file in ONLINE_OUTPUTS.items() if name != "verification"}
+"""A baseline's outputs: an on-line run's but the verification of Q networks it has not."""
 
 METHODS = {"model_based": redesign, "spsa": spsa}
 """Baseline name -> module (its ``learn`` flies the passes)."""
@@ -33,12 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--optimum-dir", type=Path, required=True,
                         help="where the optimum stage wrote optimum.json and "
                              "optimum_currents.csv (for the gap to optimal)")
-    parser.add_argument("--out-dir", type=Path, default=None,
-                        help="default results/baselines/seed<seed>/<method>")
+    outputs.add_arguments(parser, OUTPUTS, None)   # default results/baselines/seed<s>/<method>
 
 
 def run(args) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     if "baselines" not in config.raw:
         raise ValueError(f"{args.config or 'the config'} has no 'baselines' section")
     torch.set_num_threads(1)
@@ -51,11 +61,11 @@ def run(args) -> int:
         spsa.learn(learner)                            # model-free: pass costs only
     metrics = finish(learner)
     add_optimum(metrics, learner.plant, args.optimum_dir)
-    save(args.out_dir or Path(f"results/baselines/seed{config.seed}/{args.method}"),
+    save(outputs.paths(args, OUTPUTS, Path(f"results/baselines/seed{config.seed}/{args.method}")),
          learner, metrics)
     print(f"[{args.method}] exit Mach at the report point "
           f"{metrics['before']['report_exit_mach']:.3f} -> "
           f"{metrics['after']['report_exit_mach']:.3f}; 9-point mean cost "
           f"{metrics['before']['mean_cost']:.3f} -> {metrics['after']['mean_cost']:.3f}, "
-          f"gap closed {metrics['gap_closed']:.0%} ({metrics['seconds']} s)")
+          f"gap closed {metrics['gap_closed']:.0%} ({time.time() - learner.started:.1f} s)")
     return 0

@@ -262,7 +262,6 @@ def finish(learner: Learner) -> dict:
                          "profiles": profiles},
         "improvements": learner.improvements,
         "curve": learner.curve,
-        "seconds": round(time.time() - learner.started, 1),
         "choked_episodes": int(sum(r["choked"] for r in learner.flight_log)),
     }
 

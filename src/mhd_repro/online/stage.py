@@ -1,6 +1,7 @@
 """The on-line stage's command: fly one case and write its results.
 
-Outputs under ``--out-dir`` (``results/online/<case>``): ``verification.csv`` (step,
+Outputs (:data:`OUTPUTS`, under ``--out-dir``, default ``results/online/<case>``, or each
+by ``--output NAME=PATH``): ``verification.csv`` (step,
 sensor, actual average Q, network average Q), ``flight_log.csv`` (step, altitude, Mach,
 explored section, exit Mach, ...), ``metrics.json`` and the final networks
 ``networks.pt`` (not committed).
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -20,6 +22,15 @@ from ..config import load_config
 from . import bootstrapped, sequential, simultaneous
 from ..optimum import load_optimum
 from .common import finish, make_learner
+from .. import outputs
+from ..config import PLANT_SECTIONS
+
+CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "online", "verification")
+"""The config sections this stage reads; its rule tracks exactly these as params."""
+
+OUTPUTS = {"metrics": "metrics.json", "verification": "verification.csv",
+           "flight_log": "flight_log.csv", "networks": "networks.pt"}
+"""A run's outputs: name -> file name under --out-dir (a baseline writes no verification)."""
 
 CASES = {"simultaneous": simultaneous, "sequential": sequential, "bootstrapped": bootstrapped}
 """Case name -> algorithm module (Cases 1, 2, 3 of Sec. V)."""
@@ -33,8 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--optimum-dir", type=Path, default=None,
                         help="where the optimum stage wrote optimum.json and "
                              "optimum_currents.csv (for the gap to optimal)")
-    parser.add_argument("--out-dir", type=Path, default=None,
-                        help="default results/online/<case>")
+    outputs.add_arguments(parser, OUTPUTS, None)       # default results/online/<case>
 
 
 def gap_closed(before: float, after: float, optimum: float) -> float:
@@ -56,20 +66,19 @@ def add_optimum(metrics: dict, plant, optimum_dir: Path) -> None:
                                        metrics["after"]["mean_cost"], mean)
 
 
-def save(out: Path, learner, metrics: dict) -> None:
-    """A run's verification.csv (if it has Q networks), flight_log.csv, metrics.json and
-    networks.pt under ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
+def save(paths: dict[str, Path], learner, metrics: dict) -> None:
+    """A run's outputs (:data:`OUTPUTS`, paths from :func:`mhd_repro.outputs.paths`): the
+    verification (if it has Q networks), the flight log, the metrics and the networks."""
     if learner.q_networks:
-        pd.DataFrame(learner.verification).to_csv(out / "verification.csv", index=False)
-    pd.DataFrame(learner.flight_log).to_csv(out / "flight_log.csv", index=False)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        pd.DataFrame(learner.verification).to_csv(paths["verification"], index=False)
+    pd.DataFrame(learner.flight_log).to_csv(paths["flight_log"], index=False)
+    paths["metrics"].write_text(json.dumps(metrics, indent=2))
     torch.save({"controllers": [c.state_dict() for c in learner.controllers],
-                "q_networks": [q.state_dict() for q in learner.q_networks]}, out / "networks.pt")
+                "q_networks": [q.state_dict() for q in learner.q_networks]}, paths["networks"])
 
 
 def run(args) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, args.overrides)
     torch.set_num_threads(1)
     module = CASES[args.case]
     step_limit = config.raw["online"]["cases"][args.case]["step_limit"]
@@ -79,9 +88,9 @@ def run(args) -> int:
     metrics = finish(learner)
     if args.optimum_dir is not None:
         add_optimum(metrics, learner.plant, args.optimum_dir)
-    save(args.out_dir or Path("results/online") / args.case, learner, metrics)
+    save(outputs.paths(args, OUTPUTS, Path("results/online") / args.case), learner, metrics)
     print(f"[{args.case}] exit Mach at the report point {metrics['before']['report_exit_mach']:.3f}"
           f" -> {metrics['after']['report_exit_mach']:.3f}; 9-point mean cost "
           f"{metrics['before']['mean_cost']:.3f} -> {metrics['after']['mean_cost']:.3f} "
-          f"({metrics['seconds']} s)")
+          f"({time.time() - learner.started:.1f} s)")
     return 0

@@ -21,6 +21,9 @@ from ..config import load_config
 from .channel import profile_panels
 from .style import figure_style, plt, save
 
+CONFIG_SECTIONS = ("cost",)
+"""The config sections this stage reads; its rule tracks exactly these as params."""
+
 PLANT_TITLES = {"nominal": "nominal model (the design's model)",
                 "actual": "actual plant (recombination x1.6)"}
 
@@ -109,7 +112,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     design = json.loads(args.design_metrics.read_text())
     optimum = json.loads(args.optimum.read_text())
-    target = load_config(args.config).cost.exit_mach_target
+    target = load_config(args.config, args.overrides).cost.exit_mach_target
     save(offline_design_figure(design_profiles(design, optimum), design["report_point"],
                                exit_mach_target=target), args.out)
     print(f"plot-offline: wrote {args.out}")

@@ -34,6 +34,9 @@ from .style import (
     save,
 )
 
+CONFIG_SECTIONS = ("cost",)
+"""The config sections this stage reads; its rule tracks exactly these as params."""
+
 VERIFICATION_COLUMNS = ("step", "sensor", "actual_q", "network_q")
 
 
@@ -196,7 +199,7 @@ def run(args) -> int:
             raise ValueError("figure q needs --verification")
         fig = q_figure(metrics, pd.read_csv(args.verification))
     else:
-        target = load_config(args.config).cost.exit_mach_target
+        target = load_config(args.config, args.overrides).cost.exit_mach_target
         fig = profile_figure(metrics, exit_mach_target=target)
     save(fig, args.out)
     print(f"plot-online: wrote {args.out}")

@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .. import sweeps  # noqa: E402
+from .. import outputs, sweeps  # noqa: E402
 from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
 from .style import (LABELS, Q_PANEL_SENSORS, SENSOR_COLOURS, STAGE_STYLES,  # noqa: E402
                     case_title, figure_style, save)
@@ -213,30 +213,35 @@ def q_band_figure(case: str, verification: dict[int, pd.DataFrame], improvements
     return fig
 
 
+OUTPUTS = {"seeds": "exit_mach_seeds.png", "model_error": "exit_mach_model_error.png",
+           **{f"q_band_{case}": f"q_band_{case}.png" for case in sweeps.CASES}}
+"""The stage's outputs: name -> file name under --out-dir."""
+
+
 def write_figures(runs: pd.DataFrame, main_factor: float, exit_mach_target: float,
-                  out_dir: Path) -> list[Path]:
-    """All sweep figures from :func:`mhd_repro.sweeps.collect`'s table into ``out_dir``.
+                  paths: dict[str, Path]) -> list[Path]:
+    """All sweep figures from :func:`mhd_repro.sweeps.collect`'s table, to ``paths``
+    (:data:`OUTPUTS`' names).
 
     The Q bands read each run's ``verification.csv`` and ``metrics.json`` from its
     ``run_dir``.
     """
-    written = [save(seed_figure(runs, main_factor, exit_mach_target),
-                    out_dir / "exit_mach_seeds.png"),
+    written = [save(seed_figure(runs, main_factor, exit_mach_target), paths["seeds"]),
                save(model_error_figure(runs, main_factor, exit_mach_target),
-                    out_dir / "exit_mach_model_error.png")]
+                    paths["model_error"])]
     here = runs[np.isclose(runs["recombination_factor"], main_factor)]
     for case in sweeps.CASES:
         rows = here[here["case"] == case]
         verification = {int(r.seed): read_verification(r.run_dir) for r in rows.itertuples()}
         steps = [s for r in rows.itertuples() for s in improvement_steps(r.run_dir)]
         written.append(save(q_band_figure(case, verification, steps),
-                            out_dir / f"q_band_{case}.png"))
+                            paths[f"q_band_{case}"]))
     return written
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sweeps.add_run_arguments(parser)
-    parser.add_argument("--out-dir", type=Path, default=Path("figures/sweeps"), metavar="DIR")
+    outputs.add_arguments(parser, OUTPUTS, "figures/sweeps")
 
 
 def run(args) -> int:
@@ -244,6 +249,7 @@ def run(args) -> int:
         raise ValueError("the sweep figures need --main-factor (the experiment's "
                          "recombination factor)")
     runs = sweeps.collect(sweeps.parse_runs(args))
-    for path in write_figures(runs, args.main_factor, args.exit_mach_target, args.out_dir):
+    for path in write_figures(runs, args.main_factor, args.exit_mach_target,
+                              outputs.paths(args, OUTPUTS)):
         print(f"sweep figure: {path}")
     return 0
