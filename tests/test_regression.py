@@ -154,34 +154,20 @@ def test_fresh_run_reproduces_the_committed_results(fresh):
         assert not off, f"{group}: committed vs fresh {off}"
 
 
-def test_fresh_per_seed_results_are_the_committed_ones(fresh):
-    """Every committed small result of every seed (metrics, histories), the cases' and the
-    baselines', comes back bit for bit; only wall times may differ."""
-    listed = subprocess.run(["git", "-C", str(fresh.root), "ls-files", "results/seeds",
-                             "results/baselines"],
+def test_every_committed_result_is_reproduced_byte_for_byte(fresh):
+    """Every committed small result (metrics, histories, tables, of every seed, the
+    cases' and the baselines'; the sweep's summary is `snakemake sweep`'s, not the run's)
+    comes back byte for byte: they carry no wall times, so nothing may differ."""
+    listed = subprocess.run(["git", "-C", str(fresh.root), "ls-files", "results"],
                             capture_output=True, text=True, check=True).stdout.split()
+    listed = [path for path in listed if not path.startswith("results/sweeps/")]
     if not listed:
-        pytest.skip("results/seeds are not committed yet")
-    for path in listed:
-        new, old = fresh.read(path), fresh.committed(path)
-        if path.endswith(".json"):
-            new, old = without_timings(json.loads(new)), without_timings(json.loads(old))
-        elif path.endswith("runs.csv"):
-            new, old = (pd.read_csv(io.StringIO(t)) for t in (new, old))
-            pd.testing.assert_frame_equal(new, old, check_exact=True)
-            continue
-        assert new == old, path
+        pytest.skip("results/ are not committed yet")
+    assert [path for path in listed if fresh.read(path) != fresh.committed(path)] == []
 
 
-def without_timings(data):
-    if isinstance(data, dict):
-        return {k: without_timings(v) for k, v in data.items() if k != "seconds"}
-    if isinstance(data, list):
-        return [without_timings(v) for v in data]
-    return data
-
-
-@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "baselines"])
+@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "baselines",
+                                   "claims"])
 def test_fresh_tables_match_the_committed_ones(fresh, table):
     text = fresh.committed(f"results/tables/{table}.csv")
     if text is None:
@@ -196,6 +182,6 @@ def test_every_figure_and_table_is_built(fresh):
                  "fig8_case3_q", "fig9_case3_profiles", "offline_design", "plant_validation",
                  "learning_curves", "baselines"]:
         assert (fresh.root / "figures" / f"{name}.png").stat().st_size > 20_000, name
-    for name in ["results", "table1_cost_weights", "seeds", "baselines"]:
+    for name in ["results", "table1_cost_weights", "seeds", "baselines", "claims"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()

@@ -1,6 +1,7 @@
-"""The fresh-run helper's reuse (``MHD_REPRO_FRESH_RUN``): a kept run is reused only at the
-commit it ran, so ``--force-regen`` cannot pin an older commit's results. Snakemake itself
-is replaced by a stub here; the clone is real."""
+"""The fresh-run helper: it runs on the working tree as it is (an uncommitted edit is what
+it tests), and a kept run (``MHD_REPRO_FRESH_RUN``) is reused only for the working tree it
+ran, so ``--force-regen`` cannot pin other code's results. Snakemake itself is replaced
+by a stub here; the copy is real."""
 
 import subprocess
 
@@ -21,13 +22,13 @@ def _stub_snakemake(monkeypatch):
     return runs
 
 
-def test_a_kept_run_is_reused_only_at_its_commit(tmp_path, monkeypatch):
+def test_a_kept_run_is_reused_only_for_its_working_tree(tmp_path, monkeypatch):
     runs = _stub_snakemake(monkeypatch)
     root = tmp_path / "repo"
-    head = workflow_run.head_commit(workflow_run.REPO)
+    head = workflow_run.working_tree(workflow_run.REPO)
     first = workflow_run._run_workflow(root)
-    marker = root / ".fresh_run_seconds"
-    assert runs == [root] and workflow_run.head_commit(root) == head
+    marker = root / ".git" / "fresh_run_seconds"
+    assert runs == [root] and workflow_run.working_tree(root) == head
     assert marker.read_text() == f"{head} {first.seconds:.1f}"
     # the same commit: reused, nothing recomputed
     marker.write_text(f"{head} 123.4")
@@ -40,3 +41,26 @@ def test_a_kept_run_is_reused_only_at_its_commit(tmp_path, monkeypatch):
         assert runs[-1] == root and not (root / "left_over").exists()
         assert marker.read_text() == f"{head} {again.seconds:.1f}"
     assert len(runs) == 3
+
+
+def test_the_copy_is_the_working_tree_with_its_edits(tmp_path):
+    """An uncommitted edit and a new file are in the copy, committed there, so that its
+    git status is clean before a run; ignored files stay out."""
+    repo = tmp_path / "repo"
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    (repo / ".gitignore").write_text("*.pt\n")
+    (repo / "a.txt").write_text("committed\n")
+    subprocess.run(["git", "-C", str(repo), "add", "-A"], check=True)
+    subprocess.run(["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t",
+                    "commit", "-qm", "one"], check=True)
+    (repo / "a.txt").write_text("edited, not committed\n")
+    (repo / "new.txt").write_text("new\n")
+    (repo / "net.pt").write_text("ignored\n")
+    copy = tmp_path / "copy"
+    workflow_run.snapshot(repo, copy)
+    assert (copy / "a.txt").read_text() == "edited, not committed\n"
+    assert (copy / "new.txt").read_text() == "new\n"
+    assert not (copy / "net.pt").exists()
+    status = subprocess.run(["git", "-C", str(copy), "status", "--porcelain"],
+                            capture_output=True, text=True, check=True).stdout
+    assert status == ""

@@ -1,16 +1,19 @@
 """One fresh end-to-end run of the workflow per test session, shared by the regression
-and paper tests: a clean ``git clone`` of this repository, then ``snakemake -c2 all
-baselines --forceall`` there on the shipped config (about 14 minutes on 2 cores: ten
-seeds' chains, then the baselines on their designs).
+and paper tests: a copy of this repository's working tree as it is (uncommitted edits
+and new files included, ignored files left out; see :func:`snapshot`), then ``snakemake
+-c2 all baselines --forceall`` there on the shipped config (about 14 minutes on 2 cores:
+ten seeds' chains, then the baselines on their designs).
 
-``--forceall`` because the clone carries the committed ``results/``: without it Snakemake
-would find them up to date and compute nothing. The clone's ``src`` goes first on
-PYTHONPATH, so the run uses the committed code even where another checkout is installed.
+``--forceall`` because the copy carries the committed ``results/``: without it Snakemake
+would find them up to date and compute nothing. The copy's ``src`` goes first on
+PYTHONPATH, so the run uses the code under test even where another checkout is installed.
+The copy is a git repository whose one commit is the working tree, so ``git status``
+there after the run lists every result that the run did not reproduce byte for byte.
 
 Set ``MHD_REPRO_FRESH_RUN=/some/dir`` to keep the run there and reuse it in later sessions
 (for working on the tests themselves); CI leaves it unset and always computes afresh. The
-kept run records the commit it ran; a later commit clones and computes afresh, so that
-``--force-regen`` never pins the results of older code.
+kept run records the working tree it ran (its git tree id); any edit copies and computes
+afresh, so that ``--force-regen`` never pins the results of other code.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import json
 import os
 import shutil
 import subprocess
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +37,7 @@ TIMEOUT = 30 * 60
 
 @dataclass(frozen=True)
 class FreshRun:
-    """A finished run of ``snakemake -c2 all baselines`` in a clean clone."""
+    """A finished run of ``snakemake -c2 all baselines`` in a copy of the working tree."""
 
     root: Path
     """The clone; its ``results/`` are freshly computed."""
@@ -45,7 +49,7 @@ class FreshRun:
         return (self.root / path).read_text()
 
     def committed(self, path: str) -> str | None:
-        """The version of ``path`` committed in the repository (None if not committed)."""
+        """``path`` as the working tree under test holds it (None if it has none)."""
         done = subprocess.run(["git", "-C", str(self.root), "show", f"HEAD:{path}"],
                               capture_output=True, text=True)
         return done.stdout if done.returncode == 0 else None
@@ -59,20 +63,48 @@ _RUN: FreshRun | None = None
 
 def head_commit(repo: Path) -> str:
     """The commit checked out in ``repo``."""
-    return subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
-                          text=True, check=True).stdout.strip()
+    return _git(repo, "rev-parse", "HEAD")
+
+
+def _git(repo: Path, *args: str, env: dict | None = None) -> str:
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True,
+                          check=True, env=env).stdout.strip()
+
+
+def working_tree(repo: Path) -> str:
+    """The git tree id of ``repo``'s working tree as it is: tracked files with their
+    uncommitted edits, and untracked files that are not ignored (written through a
+    temporary index, so the repository's own index is untouched)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "GIT_INDEX_FILE": str(Path(tmp) / "index")}
+        _git(repo, "add", "-A", ".", env=env)
+        return _git(repo, "write-tree", env=env)
+
+
+def snapshot(repo: Path, dest: Path) -> str:
+    """A repository at ``dest`` holding ``repo``'s working tree as one commit; returns its
+    tree id. Its ``git status`` after a run shows exactly what the run changed."""
+    tree = working_tree(repo)
+    subprocess.run(["git", "clone", "-q", "--no-checkout", str(repo), str(dest)], check=True)
+    # the objects of the uncommitted files are in repo's object store, not the clone's
+    (dest / ".git" / "objects" / "info" / "alternates").write_text(
+        str((repo / ".git" / "objects").resolve()) + "\n")
+    _git(dest, "read-tree", "-u", "--reset", tree)
+    _git(dest, "-c", "user.name=fresh run", "-c", "user.email=fresh@run", "commit", "-q",
+         "--allow-empty", "-m", "the working tree under test")
+    return tree
 
 
 def _run_workflow(root: Path) -> FreshRun:
-    marker = root / ".fresh_run_seconds"
-    commit = head_commit(REPO)
+    marker = root / ".git" / "fresh_run_seconds"       # out of the copy's git status
+    tree = working_tree(REPO)
     if marker.exists():
         ran, _, seconds = marker.read_text().partition(" ")
-        if ran == commit:
+        if ran == tree:
             return FreshRun(root, float(seconds))
-    if root.exists():                  # another commit's run, or one that did not finish
+    if root.exists():             # another tree's run, or one that did not finish
         shutil.rmtree(root)
-    subprocess.run(["git", "clone", "-q", str(REPO), str(root)], check=True)
+    snapshot(REPO, root)
     env = {**os.environ, "PYTHONPATH": str(root / "src")}
     log = root.parent / "fresh_run.log"
     start = time.perf_counter()
@@ -84,7 +116,7 @@ def _run_workflow(root: Path) -> FreshRun:
     if done.returncode != 0:
         pytest.fail(f"snakemake -c2 all baselines failed in the fresh clone {root}; last lines of "
                     f"{log}:\n" + "\n".join(log.read_text().splitlines()[-40:]))
-    marker.write_text(f"{head_commit(root)} {seconds:.1f}")
+    marker.write_text(f"{tree} {seconds:.1f}")
     return FreshRun(root, seconds)
 
 
