@@ -31,9 +31,6 @@ QEMU = "qemu-x86_64"
 QEMU_CPU = "Haswell"
 """AVX2 + FMA, no AVX-512: what every library reads through CPUID under the emulator."""
 
-TIMINGS = {"seconds", "wall_time_s", "plant_passes_per_s", "reference_passes_per_s", "speedup"}
-"""JSON keys holding wall times or speeds, the only numbers allowed to differ."""
-
 CASES = ("simultaneous", "sequential", "bootstrapped")
 BASELINES = ("model_based", "spsa")
 OUTPUTS = [
@@ -207,14 +204,6 @@ def outputs(out: Path) -> list[Path]:
                   and p.name not in {"config.yaml", "times.json"})
 
 
-def without_timings(data):
-    if isinstance(data, dict):
-        return {k: without_timings(v) for k, v in data.items() if k not in TIMINGS}
-    if isinstance(data, list):
-        return [without_timings(v) for v in data]
-    return data
-
-
 def tensors(path: Path) -> list:
     import torch
 
@@ -230,10 +219,8 @@ def tensors(path: Path) -> list:
 
 
 def same(a: Path, b: Path) -> bool:
-    """Whether two result files are bit-identical (JSON: but for wall times)."""
-    if a.suffix == ".json":
-        return (without_timings(json.loads(a.read_text()))
-                == without_timings(json.loads(b.read_text())))
+    """Whether two result files are bit-identical: tensors equal, every other file byte for
+    byte (the results carry no wall times)."""
     if a.suffix == ".pt":
         import torch
 

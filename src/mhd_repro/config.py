@@ -22,8 +22,8 @@ PLANT_SECTIONS = ("channel", "gas", "plasma", "limits", "actual_plant", "cost", 
 
 SECTION_LOG = "MHD_REPRO_SECTION_LOG"
 """Environment variable: a file to which a process appends, at exit, the top-level config
-sections it read (one per line). Set by tests/test_workflow.py, which runs every stage so
-and fails if a stage reads a section its rule does not track."""
+sections it read (one per line). Set by tests/test_config_sections.py, which runs every
+stage so and fails if a stage reads a section its rule does not track."""
 
 
 class ConfigError(ValueError):

@@ -34,7 +34,7 @@ import torch
 from scipy.interpolate import RegularGridInterpolator
 
 from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
-from .config import Config, Envelope, load_config
+from .config import PLANT_SECTIONS, Config, Envelope, load_config
 from .fitting import minimise, split
 from .flight import report_index, verification_points
 from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
@@ -42,7 +42,6 @@ from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basi
 from .plant import Plant, exit_mach_cost, mach_number
 from .portable import sqrt
 from . import outputs
-from .config import PLANT_SECTIONS
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "offline", "verification")
 """The config sections this stage reads; its rule tracks exactly these as params."""

@@ -39,13 +39,12 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
-from .config import Config, load_config
+from .config import PLANT_SECTIONS, Config, load_config
 from .flight import verification_points
 from .gradient import CostGradientKernel
 from .plant import Plant
 from .reference import reference_pass
 from . import outputs
-from .config import PLANT_SECTIONS
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "verification")
 """The config sections this stage reads; its rule tracks exactly these as params."""

@@ -32,11 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from . import kernels
-from .config import Config, from_mapping, load_config
+from .config import PLANT_SECTIONS, Config, from_mapping, load_config
 from .flight import verification_points
 from .plant import Plant, mach_number, total_enthalpy
 from .reference import reference_pass
-from .config import PLANT_SECTIONS
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "verification", "validation")
 """The config sections this stage reads; its rule tracks exactly these as params."""

@@ -46,7 +46,7 @@ def output_options(wildcards, output):
 def sections(entry):
     """The config sections stage module `entry` declares it reads (its CONFIG_SECTIONS,
     read statically like the code inputs), as a params mapping: a changed value there
-    reruns the rule. tests/test_workflow.py runs every stage and fails if one reads a
-    section it does not declare."""
+    reruns the rule. tests/test_config_sections.py runs every stage and fails if one reads
+    a section it does not declare."""
     return {name: lookup(dpath=name, within=config)
             for name in declared_sections(entry, src="src")}

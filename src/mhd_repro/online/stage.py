@@ -18,12 +18,11 @@ import pandas as pd
 import torch
 
 from ..cases import CASE_KEYS
-from ..config import load_config
+from ..config import PLANT_SECTIONS, load_config
 from . import bootstrapped, sequential, simultaneous
 from ..optimum import load_optimum
 from .common import finish, make_learner
 from .. import outputs
-from ..config import PLANT_SECTIONS
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "online", "verification")
 """The config sections this stage reads; its rule tracks exactly these as params."""
