@@ -1,11 +1,12 @@
-"""End-to-end regression: the whole workflow, run afresh in a clean clone on the shipped
-config (``workflow_run.py``), pins the pipeline's key metrics with pytest-regressions and
-reproduces the committed ``results/``.
+"""End-to-end regression: the whole workflow, run afresh on a copy of the working tree with
+the shipped config (``workflow_run.py``), pins the pipeline's key metrics with
+pytest-regressions and reproduces the committed ``results/`` (every committed file byte
+for byte is ``test_rerun.py``'s check: a clean ``git status`` of the copy).
 
 Everything is compared exactly (atol 0, rtol 0; the default ``isclose`` would be rtol
 1e-5): the arithmetic is portable (``numerics.py``), so the same code and package versions
 give the same bits on any x86-64 Linux CPU with AVX2, with or without AVX-512
-(``test_portability.py`` checks the stages under the AVX2 code paths). The design and the
+(``test_portability.py`` runs every stage of a shrunken chain under an emulated Haswell). The design and the
 on-line cases train tiny networks whose accept/reject decisions turn a last-bit change
 into a different result, so anything looser would only hide such a change; how much one
 run tells is the seed statistics' business (the ``seeds`` group, and ``test_paper.py``).
@@ -17,7 +18,6 @@ why in the commit.
 
 import io
 import json
-import subprocess
 
 import numpy as np
 import pandas as pd
@@ -152,18 +152,6 @@ def test_fresh_run_reproduces_the_committed_results(fresh):
                for name, value in fresh_metrics[group].items()
                if not np.array_equal(value, committed[group][name], equal_nan=True)}
         assert not off, f"{group}: committed vs fresh {off}"
-
-
-def test_every_committed_result_is_reproduced_byte_for_byte(fresh):
-    """Every committed small result (metrics, histories, tables, of every seed, the
-    cases' and the baselines'; the sweep's summary is `snakemake sweep`'s, not the run's)
-    comes back byte for byte: they carry no wall times, so nothing may differ."""
-    listed = subprocess.run(["git", "-C", str(fresh.root), "ls-files", "results"],
-                            capture_output=True, text=True, check=True).stdout.split()
-    listed = [path for path in listed if not path.startswith("results/sweeps/")]
-    if not listed:
-        pytest.skip("results/ are not committed yet")
-    assert [path for path in listed if fresh.read(path) != fresh.committed(path)] == []
 
 
 @pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "baselines",
