@@ -49,7 +49,7 @@ def small_config(**sections):
 @pytest.fixture(scope="session")
 def small_offline(tmp_path_factory):
     """A small off-line design and its Q networks: (config, design.pt, q_networks.pt)."""
-    from mhd_repro import offline, qinit
+    from mhd_repro.design import offline, qinit
 
     config = small_config()
     out = tmp_path_factory.mktemp("offline")

@@ -22,9 +22,10 @@ import torch
 import yaml
 from conftest import small_config
 
-from mhd_repro.baselines import compare, redesign, spsa
+from mhd_repro.analysis import baselines as compare
+from mhd_repro.baselines import redesign, spsa
 from mhd_repro.config import DEFAULT_CONFIG
-from mhd_repro.offline import load_design
+from mhd_repro.design.offline import load_design
 from mhd_repro.online.common import Learner, case_rng
 from test_workflow import bare_clone, planned  # noqa: F401  (the module-scoped clone fixture)
 
@@ -186,7 +187,7 @@ def test_same_seed_same_run(method, tiny_config_file, small_offline, tmp_path):
     """Two runs of the stage on one seed: the same metrics and flight log, bit for bit;
     the flight is Case 1's; the curve verifies every 30 passes."""
     from mhd_repro.config import load_config
-    from mhd_repro.flight import flight
+    from mhd_repro.online.flight import flight
     _, design, _, _ = small_offline
     optimum_dir = DEFAULT_CONFIG.parents[1] / "results" / "offline"
     a = _run(method, tiny_config_file, design, optimum_dir, tmp_path / "a")

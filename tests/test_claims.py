@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 import synthetic_results as synth
 
-from mhd_repro import claims
+from mhd_repro.analysis import claims
 from mhd_repro.cases import CASE_KEYS
 
 

@@ -14,8 +14,8 @@ import pytest
 
 from mhd_repro import cli
 from mhd_repro.config import load_config
-from mhd_repro.constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
-from mhd_repro.plant import Plant
+from mhd_repro.physics.constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
+from mhd_repro.physics.plant import Plant
 
 KEYS = {"exit_mach", "cost", "choked", "x_choke", "sensor_mach", "section_utility"}
 
@@ -232,7 +232,7 @@ def test_a_stage_not_written_yet_is_one_line(monkeypatch, capsys):
 
 def test_stage_errors_are_one_line(monkeypatch, capsys):
     """A stage's ValueError/OSError reaches the user as one line, not a traceback."""
-    import mhd_repro.simulate as simulate
+    import mhd_repro.physics.simulate as simulate
 
     def fail(args):
         raise OSError("disk full\nsecond line")

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import torch
 
-from mhd_repro.closed_loop import exit_mach, rollout
+from mhd_repro.design.closed_loop import exit_mach, rollout
 from mhd_repro.config import load_config
-from mhd_repro.networks import Controller
-from mhd_repro.flight import Flight, verification_points
-from mhd_repro.levenberg_marquardt import flat_parameters
+from mhd_repro.design.networks import Controller
+from mhd_repro.online.flight import Flight
+from mhd_repro.online.levenberg_marquardt import flat_parameters
 from mhd_repro.online.common import make_learner, monte_carlo_samples
-from mhd_repro.plant import Plant, mach_number
+from mhd_repro.physics.plant import Plant, mach_number
 
 ALTITUDE, MACH = [30.0, 33.0, 27.0], [8.0, 8.8, 7.2]
 CHOKED_SECTION = [2, 1, None]
@@ -132,7 +132,7 @@ def test_the_learner_turns_choked_passes_into_finite_targets(small_offline):
             learner.evaluate(i, [sample])
             assert torch.all(torch.isfinite(flat_parameters(learner.q_networks[i].net)))
     # the verification at step 0 averaged each sensor over the points that reached it
-    alt, mach = verification_points(config)
+    alt, mach = config.verification.points()
     flown = learner.plant.fly(alt, mach, np.full((len(alt), 100), 30.0))
     rows = learner.verification
     assert [r["sensor"] for r in rows] == [1, 2, 3, 4]

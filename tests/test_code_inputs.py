@@ -59,15 +59,15 @@ def test_every_rule_depends_on_the_package_init_and_numerics(rules):
 def test_the_closure_follows_relative_and_nested_imports():
     online = import_closure("online.stage", SRC)
     # from . import bootstrapped; from ..optimum import ...; optimum -> gradient -> plant
-    assert {"mhd_repro.online.bootstrapped", "mhd_repro.optimum", "mhd_repro.gradient",
+    assert {"mhd_repro.online.bootstrapped", "mhd_repro.design.optimum", "mhd_repro.physics.gradient",
             "mhd_repro.online", "mhd_repro", "mhd_repro.numerics"} <= online
     assert "mhd_repro.plots" not in online
     # from .. import sweeps (plots/sweeps.py) is the module, not the package
-    assert "mhd_repro.sweeps" in import_closure("plots.sweeps", SRC)
-    assert "mhd_repro.plots.plant" not in import_closure("validation", SRC)   # compute never plots
+    assert "mhd_repro.analysis.sweeps" in import_closure("plots.sweeps", SRC)
+    assert "mhd_repro.plots.plant" not in import_closure("physics.validation", SRC)   # compute never plots
 
 
-@pytest.mark.parametrize("entry", ["validation", "online.stage", "plots.learning"])
+@pytest.mark.parametrize("entry", ["physics.validation", "online.stage", "plots.learning"])
 def test_the_static_closure_is_what_python_loads(entry):
     script = ("import json, sys; import mhd_repro." + entry + "; print(json.dumps(sorted("
               "name for name, m in sys.modules.items() if name.split('.')[0] == 'mhd_repro' "

@@ -20,9 +20,9 @@ import tiny_chain
 from mhd_repro.code_inputs import declared_sections
 from mhd_repro.config import SECTION_LOG
 
-ENTRY = {"validate": "validation", "optimum": "optimum", "offline": "offline",
-         "qinit": "qinit", "online": "online.stage", "baseline": "baselines.stage",
-         "plot-online": "plots.online", "plot-offline": "plots.offline", "tables": "tables"}
+ENTRY = {"validate": "physics.validation", "optimum": "design.optimum", "offline": "design.offline",
+         "qinit": "design.qinit", "online": "online.stage", "baseline": "baselines.stage",
+         "plot-online": "plots.online", "plot-offline": "plots.offline", "tables": "analysis.tables"}
 """Sub-command -> the stage module whose CONFIG_SECTIONS its rule tracks."""
 
 

@@ -12,8 +12,8 @@ import json
 import numpy as np
 import mhd_repro
 from mhd_repro.config import load_config
-from mhd_repro.gradient import CostGradientKernel
-from mhd_repro.plant import Plant
+from mhd_repro.physics.gradient import CostGradientKernel
+from mhd_repro.physics.plant import Plant
 
 config = load_config()
 rng = np.random.default_rng(3)

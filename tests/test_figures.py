@@ -197,9 +197,9 @@ def test_q_command_without_verification_is_a_one_line_error(tmp_path, capsys):
 
 def test_figures_and_tables_never_import_the_plant_or_the_learning():
     # Restyling a figure must retrain nothing: the modules read results only.
-    code = ("import sys, mhd_repro.plots.online, mhd_repro.plots.offline, mhd_repro.tables\n"
+    code = ("import sys, mhd_repro.plots.online, mhd_repro.plots.offline, mhd_repro.analysis.tables\n"
             "bad = [m for m in sys.modules if m in ('torch', 'numba') or m.startswith("
-            "('mhd_repro.plant', 'mhd_repro.online', 'mhd_repro.offline', 'mhd_repro.optimum'))]\n"
+            "('mhd_repro.physics.plant', 'mhd_repro.online', 'mhd_repro.design.offline', 'mhd_repro.design.optimum'))]\n"
             "print(bad); sys.exit(1 if bad else 0)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from mhd_repro.config import load_config
-from mhd_repro.gradient import CostGradientKernel, cost_gradient, rhs_vjp
-from mhd_repro.optimum import optimise_pass
-from mhd_repro.kernels import rhs, rk4
-from mhd_repro.plant import Plant, mach_number
+from mhd_repro.physics.gradient import CostGradientKernel, cost_gradient, rhs_vjp
+from mhd_repro.design.optimum import optimise_pass
+from mhd_repro.physics.kernels import rhs, rk4
+from mhd_repro.physics.plant import Plant, mach_number
 
 EPSILON = 0.1
 """A/m^2, central-difference step on the adaptive plant. J of the adaptive scheme jumps

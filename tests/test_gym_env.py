@@ -12,15 +12,15 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from mhd_repro.config import load_config
-from mhd_repro.flight import flight
+from mhd_repro.online.flight import flight
 from mhd_repro.gym_env import ChannelEnv
-from mhd_repro.networks import gaussian_basis
-from mhd_repro.offline import uniform_log_alpha
-from mhd_repro.plant import Plant, mach_number
+from mhd_repro.design.networks import gaussian_basis
+from mhd_repro.design.offline import uniform_log_alpha
+from mhd_repro.physics.plant import Plant, mach_number
 
 # The README's example, run as it is printed there.
 README_EXAMPLE = """
-from mhd_repro.gym_env import ChannelEnv; from mhd_repro.offline import uniform_log_alpha; import numpy as np
+from mhd_repro.gym_env import ChannelEnv; from mhd_repro.design.offline import uniform_log_alpha; import numpy as np
 env = ChannelEnv(plant="actual")
 obs, info = env.reset(seed=0, options={"altitude_km": 30.0, "mach": 8.0})
 action, total, done = np.log(11.0) + uniform_log_alpha(), 0.0, False   # ~11 A/m^2 in every group

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from mhd_repro.networks import (DTYPE, Controller, QNetwork, SectionPredictor, Standardizer,
+from mhd_repro.design.networks import (DTYPE, Controller, QNetwork, SectionPredictor, Standardizer,
                                 ValueNetwork, gaussian_basis, state_features)
 
 

@@ -4,9 +4,9 @@ import numpy as np
 import torch
 
 from conftest import small_config
-from mhd_repro import offline, qinit
-from mhd_repro.closed_loop import rollout
-from mhd_repro.plant import Plant, mach_number
+from mhd_repro.design import offline, qinit
+from mhd_repro.design.closed_loop import rollout
+from mhd_repro.physics.plant import Plant, mach_number
 
 
 def test_value_of_exit_is_the_exit_cost():
@@ -20,7 +20,7 @@ def test_value_of_exit_is_the_exit_cost():
 
 
 def test_uniform_log_alpha_gives_a_nearly_uniform_profile():
-    from mhd_repro.networks import gaussian_basis
+    from mhd_repro.design.networks import gaussian_basis
     profile = np.exp(offline.uniform_log_alpha(25)) @ gaussian_basis(25).numpy().T
     assert np.max(np.abs(profile - 1.0)) < 0.05
 

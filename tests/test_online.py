@@ -10,10 +10,10 @@ import torch
 from scipy.optimize import least_squares
 
 from conftest import small_config
-from mhd_repro.closed_loop import policy_log_alpha, rollout
+from mhd_repro.design.closed_loop import policy_log_alpha, rollout
 from mhd_repro.config import load_config
-from mhd_repro.flight import exploration_offset, flight
-from mhd_repro.levenberg_marquardt import Damping, flat_parameters, lm_fit
+from mhd_repro.online.flight import exploration_offset, flight
+from mhd_repro.online.levenberg_marquardt import Damping, flat_parameters, lm_fit
 from mhd_repro.online import bootstrapped, sequential, simultaneous
 from mhd_repro.online.common import make_learner, monte_carlo_samples, period_states
 

@@ -7,11 +7,11 @@ import pytest
 import yaml
 
 from mhd_repro.config import from_mapping, load_config
-from mhd_repro.gradient import CostGradientKernel
+from mhd_repro.physics.gradient import CostGradientKernel
 from mhd_repro.cli import build_parser
-from mhd_repro.optimum import (best_of_uniform_scan, load_optimum,
+from mhd_repro.design.optimum import (best_of_uniform_scan, load_optimum,
                                optimise_pass, reference_check, run)
-from mhd_repro.plant import Plant
+from mhd_repro.physics.plant import Plant
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from mhd_repro.config import from_mapping, load_config
-from mhd_repro.plant import Plant
-from mhd_repro.validation import conservation_residuals, random_profiles
+from mhd_repro.physics.plant import Plant
+from mhd_repro.physics.validation import conservation_residuals, random_profiles
 
 CONFIG = load_config()
 GROUPS = CONFIG.channel.groups

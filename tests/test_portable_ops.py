@@ -16,10 +16,12 @@ import torch.optim.lbfgs as torch_lbfgs
 from torch.func import jacrev, vmap
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from mhd_repro import offline, portable, qinit
+from mhd_repro import portable
+
+from mhd_repro.design import offline, qinit
 from mhd_repro.baselines import redesign, spsa
-from mhd_repro.levenberg_marquardt import functional, jacobian
-from mhd_repro.networks import QNetwork
+from mhd_repro.online.levenberg_marquardt import functional, jacobian
+from mhd_repro.design.networks import QNetwork
 from mhd_repro.online import simultaneous
 from mhd_repro.online.common import Learner, case_rng, finish, make_learner
 

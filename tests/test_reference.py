@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from mhd_repro.config import load_config
-from mhd_repro.plant import Plant
-from mhd_repro.reference import reference_pass
-from mhd_repro.validation import random_profiles
+from mhd_repro.physics.plant import Plant
+from mhd_repro.physics.reference import reference_pass
+from mhd_repro.physics.validation import random_profiles
 
 CONFIG = load_config()
 GROUPS = CONFIG.channel.groups

@@ -11,7 +11,7 @@ import pytest
 import synthetic_results as synth
 from scipy import stats
 
-from mhd_repro import seeds, sweeps
+from mhd_repro.analysis import seeds, sweeps
 from mhd_repro.plots import learning
 from mhd_repro.cases import CASE_KEYS as CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 

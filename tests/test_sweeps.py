@@ -27,7 +27,7 @@ import yaml
 
 import synthetic_results as synth
 from mhd_repro import cli
-from mhd_repro import sweeps
+from mhd_repro.analysis import sweeps
 from mhd_repro.plots import sweeps as sweep_plots
 from mhd_repro.cases import PAPER_EXIT_MACH_AFTER
 

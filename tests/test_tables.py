@@ -10,7 +10,9 @@ import pytest
 import synthetic_results as synth
 from conftest import small_config
 
-from mhd_repro import cases, tables
+from mhd_repro import cases
+
+from mhd_repro.analysis import tables
 from mhd_repro.cli import main
 from mhd_repro.config import load_config
 from mhd_repro.online import stage as online_stage

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from mhd_repro import validation
+from mhd_repro.physics import validation
 from mhd_repro.cli import build_parser, main
 from mhd_repro.config import DEFAULT_CONFIG, load_config
-from mhd_repro.plant import Plant
+from mhd_repro.physics.plant import Plant
 from mhd_repro.plots import plant as plant_figure
 
 CONFIG = load_config()

@@ -18,9 +18,9 @@ import numba
 import numpy as np
 
 from .config import Config, load_config
-from .networks import gaussian_basis
-from .plant import Plant
-from .reference import reference_pass
+from .design.networks import gaussian_basis
+from .physics.plant import Plant
+from .physics.reference import reference_pass
 
 BATCHES = (1, 100, 10_000)
 REFERENCE_PASSES = 5
@@ -47,13 +47,6 @@ def smooth_currents(rng: np.random.Generator, n: int, config: Config) -> np.ndar
     return np.einsum("nsj,kj->nsk", alpha, phi).reshape(n, sections * per)
 
 
-def flight_conditions(rng: np.random.Generator, n: int, config: Config
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) altitudes (km) and flight Mach numbers drawn uniformly over the envelope."""
-    env = config.envelope
-    return rng.uniform(*env.altitude_km, size=n), rng.uniform(*env.mach, size=n)
-
-
 def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE_PASSES,
               latency_repeats: int = LATENCY_REPEATS, kind: str = "nominal") -> dict:
     """Time the plant at each batch size and the reference on a few passes.
@@ -63,7 +56,7 @@ def benchmark(config: Config, batches=BATCHES, reference_passes: int = REFERENCE
     rng = np.random.default_rng(config.seed)
     plant = Plant(config, kind)
     n = max(max(batches), reference_passes, 1)
-    altitude, mach = flight_conditions(rng, n, config)
+    altitude, mach = config.envelope.sample(rng, n)
     inlet = plant.inlet(altitude, mach)
     currents = smooth_currents(rng, n, config)
     plant.run(inlet[:2], currents[:2])          # numba: load or compile before timing

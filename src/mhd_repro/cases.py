@@ -68,6 +68,18 @@ PAPER_TABLE_I = {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
 """Cost weights as printed in the paper's Table I."""
 
 
+BASELINES = {"model_based": "model-based redesign", "spsa": "SPSA (model-free)"}
+"""The baselines at equal passes (``baselines/``): method name (configs, paths, the
+command line) -> the tables' row name."""
+
+
+def gap_closed(before: float, after: float, optimum: float) -> float:
+    """The share of the gap to the optimum a run closed, of the 9-point mean cost J:
+    (J_before - J_after) / (J_before - J_opt); 0 for the off-line design, 1 at the optimum.
+    How every case and baseline is scored."""
+    return (before - after) / (before - optimum)
+
+
 def case(key: str) -> Case:
     """The Case of a key; ValueError naming the known ones if unknown."""
     try:

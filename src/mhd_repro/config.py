@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import jsonschema
+import numpy as np
 import yaml
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -128,6 +129,11 @@ class Envelope:
     mach: tuple[float, float]
     """(lowest, highest) flight Mach number."""
 
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n flight conditions uniform over the envelope: (altitude km (n,), Mach (n,)),
+        altitudes drawn first."""
+        return rng.uniform(*self.altitude_km, n), rng.uniform(*self.mach, n)
+
 
 @dataclass(frozen=True)
 class ReportPoint:
@@ -135,6 +141,11 @@ class ReportPoint:
     """Altitude of the point the profile figures and the "before/after" values use, km."""
     mach: float
     """Its flight Mach number."""
+
+    @property
+    def label(self) -> str:
+        """``(30 km, M 8)``: how the tables and figures name it."""
+        return f"({self.altitude_km:g} km, M {self.mach:g})"
 
 
 @dataclass(frozen=True)
@@ -145,6 +156,21 @@ class Verification:
     """Flight Mach numbers of the verification grid."""
     report_point: ReportPoint
     """One of the grid's points."""
+
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The 9 points of Eq. 20, every altitude with every Mach: (altitude km (9,),
+        Mach (9,))."""
+        alt, mach = np.meshgrid(self.altitude_km, self.mach, indexing="ij")
+        return alt.ravel(), mach.ravel()
+
+    def report_index(self) -> int:
+        """Index of the report point among :meth:`points`."""
+        alt, mach = self.points()
+        rp = self.report_point
+        hits = np.flatnonzero(np.isclose(alt, rp.altitude_km) & np.isclose(mach, rp.mach))
+        if len(hits) != 1:
+            raise ValueError("verification.report_point must be one of the verification points")
+        return int(hits[0])
 
 
 @dataclass(frozen=True)
@@ -166,6 +192,156 @@ class Validation:
 
 
 @dataclass(frozen=True)
+class Offline:
+    """The off-line design (spec section 5; ``design/offline.py``) and the Q init."""
+
+    states_per_sensor: int
+    """Inlet conditions sampled over the envelope and flown to every sensor, per sweep."""
+    perturbation: float
+    """sigma of the design's log-alpha perturbation exp(sigma N(0, 1)) of the sampled
+    states' upstream controls (dimensionless; not the conductivity)."""
+    predictor_spread: float
+    """The same for the first sweep's first round of predictor samples around the baseline."""
+    design_rounds: int
+    """Rounds of sample, refit predictor, redesign controller per sensor and sweep."""
+    design_sweeps: int
+    """Backward sweeps over sensors 4..1."""
+    fit_iterations: int
+    """L-BFGS iterations of every network fit."""
+    design_iterations: int
+    """L-BFGS iterations of one controller design."""
+    held_out: float
+    """Share of the samples kept out of every fit, to measure its error."""
+    baseline_currents: tuple[float, float, int]
+    """(lowest A/m^2, highest A/m^2, count) of the baseline's log-spaced uniform-current scan."""
+    baseline_grid: tuple[int, int]
+    """(altitudes, Machs) of the grid the baseline's best uniform current is scanned on."""
+    q_samples_per_sensor: int
+    """Inlet samples per sensor for the Q-network initialisation (Eq. 7)."""
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """The steepest-descent policy improvement of Eqs. 11-12."""
+
+    initial_step: float
+    """First step size on the controller's weights."""
+    grow: float
+    """Step factor after an accepted step."""
+    shrink: float
+    """Step factor after a rejected one."""
+    candidates: int
+    """Steps tried per improvement."""
+
+
+@dataclass(frozen=True)
+class Simultaneous:
+    """Case 1 (Sec. V.A)."""
+
+    evaluation_steps: int
+    """Time steps of one evaluation period."""
+    improvements: int
+    """Periods, each ending in an improvement of all four controllers."""
+    step_limit: float
+    """Largest RMS change of log alpha one improvement may make."""
+
+
+@dataclass(frozen=True)
+class Sequential:
+    """Case 2 (Sec. V.B)."""
+
+    evaluation_steps: int
+    """Time steps of one evaluation period."""
+    improvements_per_sensor: int
+    """Periods per sensor, each ending in an improvement of its controller."""
+    step_limit: float
+    """Largest RMS change of log alpha one improvement may make."""
+
+
+@dataclass(frozen=True)
+class Bootstrapped:
+    """Case 3 (Sec. V.C)."""
+
+    schedule: tuple[tuple[int, ...], ...]
+    """Per sensor learned (4, 3, 2, 1): the lengths of its evaluation periods, time steps."""
+    step_limit: float
+    """Largest RMS change of log alpha one improvement may make."""
+    frozen_window: int
+    """Samples of its own history a frozen downstream network is evaluated on."""
+
+
+@dataclass(frozen=True)
+class CaseSettings:
+    simultaneous: Simultaneous
+    sequential: Sequential
+    bootstrapped: Bootstrapped
+
+    def __getitem__(self, key: str):
+        """The settings of case ``key`` (``simultaneous``, ...)."""
+        return getattr(self, key)
+
+
+@dataclass(frozen=True)
+class Online:
+    """The on-line phase (Sec. V, spec section 6)."""
+
+    leg_steps: int
+    """Time steps of one leg of the flight (Mach 7.2 -> 8.8 or back, one altitude)."""
+    window: int
+    """Samples of the semi-batch LM window of policy evaluation."""
+    batch_iterations: int
+    """LM iterations of the batch fit at the end of an evaluation period."""
+    damping_floor: float
+    """Smallest LM damping mu."""
+    verify_every: int
+    """Time steps between verifications (Eq. 19)."""
+    improvement: Improvement
+    cases: CaseSettings
+
+
+@dataclass(frozen=True)
+class Redesign:
+    """The model-based baseline (``baselines/redesign.py``)."""
+
+    periods: int
+    """Redesigns over the passes (one per period)."""
+    nominal_weight: float
+    """Share of the predictors' loss on nominal transitions (0: none drawn)."""
+    nominal_samples: int
+    """Nominal transitions per section, if drawn."""
+    states: int
+    """Inlets propagated through the refitted predictors for a redesign."""
+    fit_iterations: int
+    """L-BFGS iterations of each predictor and value refit."""
+    design_iterations: int
+    """L-BFGS iterations of each controller redesign."""
+    trust_radius: float
+    """Largest log-alpha move from the controller in force (trust region)."""
+
+
+@dataclass(frozen=True)
+class Spsa:
+    """The model-free baseline (``baselines/spsa.py``): Spall's gains
+    a_k = a / (k + 1 + stability)^alpha, c_k = c / (k + 1)^gamma."""
+
+    a: float
+    c: float
+    alpha: float
+    gamma: float
+    stability: float
+
+
+@dataclass(frozen=True)
+class Baselines:
+    """The baselines at equal passes through the actual plant."""
+
+    passes: int
+    """Passes every baseline flies (Case 1's budget)."""
+    redesign: Redesign
+    spsa: Spsa
+
+
+@dataclass(frozen=True)
 class Config:
     seed: int
     """Seed of every random draw."""
@@ -181,8 +357,13 @@ class Config:
     validation: Validation
     exploration: float
     """eps of Eqs. 8-9: the explored section's alpha x (1 + U(-eps, eps)) (dimensionless)."""
+    offline: Offline
+    online: Online
+    baselines: Baselines | None
+    """None where the config has no ``baselines`` section."""
     raw: dict[str, Any]
-    """The whole validated mapping, for the sections not typed yet (offline, online)."""
+    """The whole validated mapping, as read (every section is typed above; tests build
+    variants of it)."""
 
     @property
     def sensor_positions(self) -> list[float]:
@@ -211,6 +392,23 @@ def _tuples(data: dict[str, Any]) -> dict[str, Any]:
     """The section with its lists as tuples (the dataclasses are frozen); numbers keep
     the type YAML gave them."""
     return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+
+
+def _online(data: dict[str, Any]) -> Online:
+    cases = data["cases"]
+    boot = cases["bootstrapped"]
+    return _build(Online, {
+        **data, "improvement": _build(Improvement, data["improvement"]),
+        "cases": CaseSettings(
+            simultaneous=_build(Simultaneous, cases["simultaneous"]),
+            sequential=_build(Sequential, cases["sequential"]),
+            bootstrapped=_build(Bootstrapped, {
+                **boot, "schedule": tuple(tuple(p) for p in boot["schedule"])}))})
+
+
+def _baselines(data: dict[str, Any]) -> Baselines:
+    return _build(Baselines, {**data, "redesign": _build(Redesign, data["redesign"]),
+                              "spsa": _build(Spsa, data["spsa"])})
 
 
 def validate(data: dict[str, Any]) -> None:
@@ -305,6 +503,9 @@ def from_mapping(data: dict[str, Any]) -> Config:
             "report_point": _build(ReportPoint, data["verification"]["report_point"])}),
         validation=_build(Validation, _tuples(data["validation"])),
         exploration=data["exploration"],
+        offline=_build(Offline, _tuples(data["offline"])),
+        online=_online(data["online"]),
+        baselines=_baselines(data["baselines"]) if "baselines" in data else None,
     )
     if not os.environ.get(SECTION_LOG):
         return Config(**fields, raw=data)

@@ -13,11 +13,11 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from .closed_loop import section_currents
+from .design.closed_loop import section_currents
 from .config import Config, load_config
-from .flight import Flight, flight
-from .networks import N_BASIS, Controller
-from .plant import Plant, mach_number
+from .online.flight import Flight, flight
+from .design.networks import N_BASIS, Controller
+from .physics.plant import Plant, mach_number
 
 ALPHA_MIN = 1e-3
 """Smallest basis weight alpha, A/m^2: below it a section's beam is off in effect (the

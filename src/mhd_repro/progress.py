@@ -59,6 +59,11 @@ class Progress:
         print(f"{self.label}: {count} {elapsed:.1f} s{status}", file=stream, flush=True)
 
 
+def log(message: str) -> None:
+    """One line on stderr, now (the workflow's log; stdout stays free for results)."""
+    print(message, file=sys.stderr, flush=True)
+
+
 def progress(iterable: Iterable[T], total: int | None = None, label: str = "",
              every: float = 5.0) -> Progress:
     """Wrap ``iterable`` in a :class:`Progress`; set ``.status`` on it while looping."""

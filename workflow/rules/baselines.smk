@@ -51,7 +51,7 @@ rule baseline_table:
         "Baselines table: gap closed at 150, 300, 750 passes and exit Mach, Cases 1-3 and "
         "the baselines over {params.seeds} seeds"
     input:
-        code=code("baselines.compare"),
+        code=code("analysis.baselines"),
         metrics=[f"{baseline_run_dir(s, m)}/metrics.json" for s, _, m in BASELINE_RUNS],
     output:
         runs=f"{BASELINES_DIR}/runs.csv",

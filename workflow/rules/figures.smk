@@ -113,7 +113,7 @@ rule tables:
     message:
         "Tables: Table I (cost weights) and the results table, CSV and Markdown"
     input:
-        code=code("tables"),
+        code=code("analysis.tables"),
         simultaneous=expand(rules.online.output.metrics, case="simultaneous"),
         sequential=expand(rules.online.output.metrics, case="sequential"),
         bootstrapped=expand(rules.online.output.metrics, case="bootstrapped"),
@@ -128,7 +128,7 @@ rule tables:
     params:
         config_file=CONFIG_FILE,
         outputs=output_options,
-        values=sections("tables"),
+        values=sections("analysis.tables"),
     log:
         "logs/figures/tables.log",
     shell:

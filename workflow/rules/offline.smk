@@ -7,7 +7,7 @@ rule optimum:
         "True optimum: 100 beam currents per pass by L-BFGS-B with adjoint gradients, "
         "9 points x 2 plants, re-checked with solve_ivp"
     input:
-        code=code("optimum"),
+        code=code("design.optimum"),
     output:
         metrics="results/offline/optimum.json",
         currents="results/offline/optimum_currents.csv",
@@ -15,7 +15,7 @@ rule optimum:
         config_file=CONFIG_FILE,
         overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
         outputs=output_options,
-        values=sections("optimum"),
+        values=sections("design.optimum"),
     threads: 2
     resources:
         cpus_per_task=2, mem_mb=1000, runtime=10,
@@ -34,7 +34,7 @@ rule offline_design:
         "Off-line design on the nominal model: section predictors, controllers 4..1 by "
         "predictive control + DP, V* networks"
     input:
-        code=code("offline"),
+        code=code("design.offline"),
         validation=rules.plant_validation.output.metrics,
     output:
         design="results/offline/design.pt",
@@ -43,7 +43,7 @@ rule offline_design:
         config_file=CONFIG_FILE,
         overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
         outputs=output_options,
-        values=sections("offline"),
+        values=sections("design.offline"),
     resources:
         cpus_per_task=1, mem_mb=2500, runtime=20,   # measured: 1.2 GB, 60 s
     log:
@@ -59,7 +59,7 @@ rule q_init:
     message:
         "Q-network initialisation from the design (Eq. 7)"
     input:
-        code=code("qinit"),
+        code=code("design.qinit"),
         design=rules.offline_design.output.design,
     output:
         q_networks="results/offline/q_networks.pt",
@@ -68,7 +68,7 @@ rule q_init:
         config_file=CONFIG_FILE,
         overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
         outputs=output_options,
-        values=sections("qinit"),
+        values=sections("design.qinit"),
     resources:
         cpus_per_task=1, mem_mb=1000, runtime=10,   # measured: 0.5 GB, 11 s
     log:

@@ -7,13 +7,13 @@ rule plant_validation:
     message:
         "Plant validation: batched RK4 plant vs. solve_ivp reference over the envelope"
     input:
-        code=code("validation"),
+        code=code("physics.validation"),
     output:
         metrics="results/plant/validation.json",
         figure_data="results/plant/validation_figure.json",
     params:
         config_file=CONFIG_FILE,
-        values=sections("validation"),
+        values=sections("physics.validation"),
     threads: 2
     resources:
         cpus_per_task=2, mem_mb=1000, runtime=10,

@@ -78,7 +78,7 @@ rule seed_statistics:
         "Seed statistics: the results table over {params.seeds} seeds, with the 95% "
         "prediction interval of one run against the paper's values"
     input:
-        code=code("seeds"),
+        code=code("analysis.seeds"),
         metrics=[f"{seed_run_dir(s, c)}/metrics.json" for s, _, c in SEED_RUNS],
     output:
         runs=f"{SEEDS_DIR}/runs.csv",
@@ -125,7 +125,7 @@ rule claims:
         "Claims: the paper's qualitative statements (Sec. VI) measured on the histories of "
         "{params.seeds} seeds"
     input:
-        code=code("claims"),
+        code=code("analysis.claims"),
         metrics=rules.seed_statistics.input.metrics,
         verification=[f"{seed_run_dir(s, c)}/verification.csv" for s, _, c in SEED_RUNS],
     output:

@@ -67,7 +67,7 @@ rule sweep_tables:
     message:
         "Sweep tables: exit Mach, cost and gap closed per case and model error, over seeds"
     input:
-        code=code("sweeps"),
+        code=code("analysis.sweeps"),
         metrics=[f"{run_dir(s, f, c)}/metrics.json" for s, f, c in SWEEP_RUNS],
     output:
         runs=f"{SWEEP_DIR}/runs.csv",

@@ -34,13 +34,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..closed_loop import policy_log_alpha, rollout
-from ..fitting import minimise
-from ..networks import SectionPredictor, ValueNetwork, state_features, tensor as t
-from ..offline import (Transitions, design_controller, exit_cost_torch, sample_inlets,
+from ..design.closed_loop import policy_log_alpha, rollout
+from ..design.fitting import minimise
+from ..design.networks import SectionPredictor, ValueNetwork, state_features, tensor as t
+from ..design.offline import (Transitions, design_controller, exit_cost_torch,
                        section_integral, section_transitions)
 from ..online.common import Learner
-from ..plant import Plant
+from ..physics.plant import Plant
 from ..portable import sqrt
 
 # --- data -------------------------------------------------------------------------------
@@ -61,7 +61,7 @@ def nominal_transitions(config, controllers, rng: np.random.Generator, n: int
     the controllers with alpha x exp(perturbation N(0, 1)), as the off-line design samples."""
     sigma = config.raw["offline"]["perturbation"]
     plant = Plant(config, "nominal")
-    inlet = plant.inlet(*sample_inlets(config, rng, n))
+    inlet = plant.inlet(*config.envelope.sample(rng, n))
     shape = (n, len(controllers), controllers[0].basis.shape[1])
     states = rollout(plant, controllers, inlet, 0, sigma * rng.standard_normal(shape)).states
     out = {}
@@ -142,7 +142,7 @@ def redesign(learner: Learner, predictors, values, actual, nominal, rng) -> list
                               None if nominal is None else nominal[i],
                               s["nominal_weight"], s["fit_iterations"])
               for i in range(learner.sections)]
-    inlet = learner.plant.inlet(*sample_inlets(config, rng, s["states"]))
+    inlet = learner.plant.inlet(*config.envelope.sample(rng, s["states"]))
     states = predicted_states(predictors, controllers, inlet,
                               config.raw["offline"]["perturbation"], rng)
     for i in reversed(range(learner.sections)):

@@ -38,7 +38,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..levenberg_marquardt import flat_parameters, set_flat_parameters
+from ..online.levenberg_marquardt import flat_parameters, set_flat_parameters
 from ..online.common import Learner
 
 

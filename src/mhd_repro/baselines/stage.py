@@ -19,7 +19,7 @@ import torch
 
 from .. import outputs
 from ..config import PLANT_SECTIONS, load_config
-from ..offline import load_design
+from ..design.offline import load_design
 from ..online.common import Learner, case_rng, finish
 from ..online.stage import OUTPUTS as ONLINE_OUTPUTS
 from ..online.stage import add_optimum, save

@@ -31,8 +31,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..closed_loop import policy_log_alpha
-from ..networks import tensor as t
+from ..design.closed_loop import policy_log_alpha
+from ..design.networks import tensor as t
 from .common import Learner, Sample, monte_carlo_samples, period_states
 
 

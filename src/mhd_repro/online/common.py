@@ -16,18 +16,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..closed_loop import Rollout, rollout
-from ..closed_loop import exit_mach as rollout_exit_mach
+from ..design.closed_loop import Rollout, rollout
+from ..design.closed_loop import exit_mach as rollout_exit_mach
 from ..config import Config
-from ..flight import exploration_offset, flight, report_index, verification_points
-from ..levenberg_marquardt import (Damping, flat_parameters, functional, jacobian, lm_fit,
+from .flight import exploration_offset, flight
+from .levenberg_marquardt import (Damping, flat_parameters, functional, jacobian, lm_fit,
                                    lm_step, set_flat_parameters)
-from ..networks import Controller, QNetwork, tensor as t
-from ..offline import load_design
-from ..plant import Plant
+from ..design.networks import Controller, QNetwork, tensor as t
+from ..design.offline import load_design
+from ..physics.plant import Plant
 from ..portable import sqrt
 from ..progress import Progress
-from ..qinit import load_q_networks
+from ..design.qinit import load_q_networks
 
 
 @dataclass(frozen=True)
@@ -186,11 +186,11 @@ class Learner:
     # -- verification (Eq. 19) on the 9 points of Eq. 20 ------------------------------
     def check_points(self) -> dict:
         """Exit Mach and cost at the 9 points, actual plant, no exploration."""
-        alt, mach = verification_points(self.config)
+        alt, mach = self.config.verification.points()
         r = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach))
         exit_mach = rollout_exit_mach(r, self.plant)
         return {"rollout": r, "exit_mach": exit_mach, "cost": r.cost,
-                "report_exit_mach": float(exit_mach[report_index(self.config)]),
+                "report_exit_mach": float(exit_mach[self.config.verification.report_index()]),
                 "mean_cost": float(np.mean(r.cost))}
 
     def verify(self) -> None:
@@ -243,8 +243,8 @@ def finish(learner: Learner) -> dict:
     """Close the run: final verification and the metrics of spec section 6."""
     learner.verify()
     final = learner.check_points()
-    alt, mach = verification_points(learner.config)
-    k = report_index(learner.config)
+    alt, mach = learner.config.verification.points()
+    k = learner.config.verification.report_index()
     profiles = {name: learner.plant.profile(alt[k], mach[k], check["rollout"].currents[k])
                 for name, check in (("before", learner.initial), ("after", final))}
     return {

@@ -20,7 +20,7 @@ import torch
 from ..cases import CASE_KEYS
 from ..config import PLANT_SECTIONS, load_config
 from . import bootstrapped, sequential, simultaneous
-from ..optimum import load_optimum
+from ..design.optimum import load_optimum
 from .common import finish, make_learner
 from .. import outputs
 

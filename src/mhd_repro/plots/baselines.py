@@ -18,8 +18,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-from ..baselines.compare import BUDGET, LABELS, METHODS  # noqa: E402
-from ..sweeps import add_run_arguments, parse_runs  # noqa: E402
+from ..analysis.baselines import BUDGET, LABELS, METHODS  # noqa: E402
+from ..analysis.sweeps import add_run_arguments, parse_runs  # noqa: E402
 from .learning import design_and_optimum, mean_and_range, read_curves  # noqa: E402
 from .style import figure_style, save  # noqa: E402
 from .sweeps import CASE_COLOURS, _target_line  # noqa: E402

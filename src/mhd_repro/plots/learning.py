@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ..sweeps import add_run_arguments, parse_runs, read_metrics  # noqa: E402
+from ..analysis.sweeps import add_run_arguments, parse_runs, read_metrics  # noqa: E402
 from ..cases import CASE_KEYS as CASES  # noqa: E402
 from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
 from .style import LABELS, STAGE_STYLES, case_title, figure_style, save  # noqa: E402

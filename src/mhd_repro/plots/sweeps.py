@@ -12,7 +12,7 @@ a band over seeds.
   over seeds with the seeds' range shaded.
 
 Every number is read from the on-line runs' results (``metrics.json``,
-``verification.csv``); the paper's values come from :mod:`mhd_repro.tables`.
+``verification.csv``); the paper's values come from :mod:`mhd_repro.analysis.tables`.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .. import outputs, sweeps  # noqa: E402
+from .. import outputs
+from ..analysis import sweeps
 from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
 from .style import (LABELS, Q_PANEL_SENSORS, SENSOR_COLOURS, STAGE_STYLES,  # noqa: E402
                     case_title, figure_style, save)
@@ -54,7 +55,7 @@ def seed_figure(runs: pd.DataFrame, main_factor: float, exit_mach_target: float
     Parameters
     ----------
     runs : DataFrame
-        :func:`mhd_repro.sweeps.collect`'s table.
+        :func:`mhd_repro.analysis.sweeps.collect`'s table.
     main_factor : float
         The experiment's recombination factor (the paper's values belong to it).
     exit_mach_target : float
@@ -220,7 +221,7 @@ OUTPUTS = {"seeds": "exit_mach_seeds.png", "model_error": "exit_mach_model_error
 
 def write_figures(runs: pd.DataFrame, main_factor: float, exit_mach_target: float,
                   paths: dict[str, Path]) -> list[Path]:
-    """All sweep figures from :func:`mhd_repro.sweeps.collect`'s table, to ``paths``
+    """All sweep figures from :func:`mhd_repro.analysis.sweeps.collect`'s table, to ``paths``
     (:data:`OUTPUTS`' names).
 
     The Q bands read each run's ``verification.csv`` and ``metrics.json`` from its

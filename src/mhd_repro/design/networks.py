@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import portable
+from .. import portable
 
 DTYPE = torch.float64
 N_BASIS = 5

@@ -22,18 +22,16 @@ the total enthalpy h0 = gamma/(gamma-1) P/rho + v^2/2 (spec section 1).
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from . import kernels
-from .config import PLANT_SECTIONS, Config, from_mapping, load_config
-from .flight import verification_points
+from ..config import PLANT_SECTIONS, Config, load_config
+from ..progress import log
 from .plant import Plant, mach_number, total_enthalpy
 from .reference import reference_pass
 
@@ -56,11 +54,6 @@ default LSODA at 1e-10 is off by up to ~3e-9, which would floor the refined leve
 
 PROFILE_GROUPS = 1500
 """Sampling of the profile figure: every 2 mm (the current there is uniform)."""
-
-
-def log(message: str) -> None:
-    """Progress on stderr (stdout stays free for results)."""
-    print(message, file=sys.stderr, flush=True)
 
 
 def random_profiles(rng: np.random.Generator, n: int, groups: int,
@@ -216,11 +209,9 @@ def profile_data(config: Config, groups: int = PROFILE_GROUPS) -> dict:
     where the state is sampled (every L / groups), not the physics: it resolves the n_e
     rise from the seed density within the first centimetres.
     """
-    raw = copy.deepcopy(config.raw)
-    raw["channel"]["groups"] = groups
-    fine = from_mapping(raw)
+    fine = config.replace(channel=dataclasses.replace(config.channel, groups=groups))
     plant = Plant(fine, "nominal")
-    alt, mach = verification_points(config)
+    alt, mach = config.verification.points()
     current = config.validation.plot_current
     result = plant.fly(alt, mach, np.full((len(alt), groups), current), profiles=True)
     w = result.profiles

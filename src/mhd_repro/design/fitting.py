@@ -7,7 +7,7 @@ from typing import Callable, Iterable
 
 import torch
 
-from .portable import LBFGS
+from ..portable import LBFGS
 
 
 def minimise(loss_fn: Callable[[], torch.Tensor], params: Iterable[torch.nn.Parameter],

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from .cases import CASE_KEYS as CASES
-from .cases import CASES as CASE_INFO
-from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE, PAPER_TABLE_I
-from . import outputs
-from .config import Config, load_config
+from ..cases import CASE_KEYS as CASES
+from ..cases import CASES as CASE_INFO
+from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE, PAPER_TABLE_I
+from .. import outputs
+from ..config import Config, load_config
 
 CONFIG_SECTIONS = ("cost",)
 """The config sections this stage reads; its rule tracks exactly these as params."""

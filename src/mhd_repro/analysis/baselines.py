@@ -20,9 +20,9 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import CASE_KEYS, CASES
-from ..sweeps import add_run_arguments, parse_runs, read_metrics
-from ..tables import to_markdown
-from . import METHOD_LABELS
+from .sweeps import add_run_arguments, parse_runs, read_metrics
+from .tables import to_markdown
+from ..cases import BASELINES as METHOD_LABELS
 
 PASSES = (150, 300, 750)
 """Passes at which the gap closed is compared."""

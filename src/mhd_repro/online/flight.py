@@ -1,5 +1,4 @@
-"""The on-line flight (spec section 6), exploration (Eqs. 8-9) and the verification
-points (Eq. 20)."""
+"""The on-line flight (spec section 6) and its exploration (Eqs. 8-9)."""
 
 from __future__ import annotations
 
@@ -7,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config
+from ..config import Config
 
 
 @dataclass(frozen=True)
@@ -47,20 +46,3 @@ def exploration_offset(rng: np.random.Generator, sections: int, basis: int, eps:
     offset = np.zeros((sections, basis))
     offset[section] = np.log1p(rng.uniform(-eps, eps, basis))
     return section, offset
-
-
-def verification_points(config: Config) -> tuple[np.ndarray, np.ndarray]:
-    """The 9 points of Eq. 20: (altitude km (9,), Mach (9,))."""
-    v = config.verification
-    alt, mach = np.meshgrid(v.altitude_km, v.mach, indexing="ij")
-    return alt.ravel(), mach.ravel()
-
-
-def report_index(config: Config) -> int:
-    """Index of the report point (30 km, M 8) among the verification points."""
-    alt, mach = verification_points(config)
-    rp = config.verification.report_point
-    hits = np.flatnonzero(np.isclose(alt, rp.altitude_km) & np.isclose(mach, rp.mach))
-    if len(hits) != 1:
-        raise ValueError("verification.report_point must be one of the verification points")
-    return int(hits[0])

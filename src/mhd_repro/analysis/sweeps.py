@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import outputs
-from .cases import CASE_KEYS as CASES
-from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from .. import outputs
+from ..cases import CASE_KEYS as CASES
+from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 from .tables import CASE_NAMES, to_markdown
 
 METRICS = {

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import kernels
 from .atmosphere import inlet_state
-from .config import Config
+from ..config import Config
 
 
 def total_enthalpy(w: np.ndarray, gamma: float) -> np.ndarray:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -39,12 +38,12 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
-from .config import PLANT_SECTIONS, Config, load_config
-from .flight import verification_points
-from .gradient import CostGradientKernel
-from .plant import Plant
-from .reference import reference_pass
-from . import outputs
+from ..config import PLANT_SECTIONS, Config, load_config
+from ..physics.gradient import CostGradientKernel
+from ..physics.plant import Plant
+from ..physics.reference import reference_pass
+from ..progress import log
+from .. import outputs
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "verification")
 """The config sections this stage reads; its rule tracks exactly these as params."""
@@ -204,10 +203,6 @@ def gradient_check(plant: Plant, inlet: np.ndarray, currents: np.ndarray,
             "max_rel_error": float(error.max() / np.abs(grad).max())}
 
 
-def _log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
 def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.DataFrame]:
     """All optima of the reference: the metrics (for optimum.json) and the currents table.
 
@@ -218,7 +213,7 @@ def solve_optima(config: Config, threads: int | None = None) -> tuple[dict, pd.D
     finite differences
     fly the nominal optimum on the actual plant (the model error's cost)
     """
-    points = np.column_stack(verification_points(config))   # (9, 2): altitude km, Mach
+    points = np.column_stack(config.verification.points())   # (9, 2): altitude km, Mach
     plants = {kind: Plant(config, kind) for kind in Plant.KINDS}
     rng = np.random.default_rng(config.seed)
     threads = threads or numba.config.NUMBA_NUM_THREADS
@@ -264,7 +259,7 @@ def _optimise_all(plants: dict[str, Plant], inlets: dict[str, np.ndarray], point
         result = optimise_pass(plant, inlets[kind][i], np.full(groups, starts[kind][i]), kernel)
         result = OptimumResult(**{**result.__dict__, "start_current": float(starts[kind][i])})
         restart = optimise_pass(plant, inlets[kind][i], restarts[job], kernel)
-        _log(f"optimum {kind:7s} {points[i, 0]:4.1f} km M {points[i, 1]:.1f}: "
+        log(f"optimum {kind:7s} {points[i, 0]:4.1f} km M {points[i, 1]:.1f}: "
              f"J {result.start_cost:.4f} -> {result.cost:.4f}, exit M {result.exit_mach:.4f}, "
              f"{result.iterations} iterations, {result.message}; random restart J "
              f"{restart.cost - result.cost:+.1e} from it")
@@ -281,7 +276,7 @@ def _checked_entry(plant: Plant, inlet: np.ndarray, altitude: float, mach: float
     gradient checked (``rng`` draws the checked directions)."""
     ref = reference_check(plant, inlet, r.currents)
     check = gradient_check(plant, inlet, r.currents, rng)
-    _log(f"re-check {plant.kind:7s} {altitude:4.1f} km M {mach:.1f}: reference exit M "
+    log(f"re-check {plant.kind:7s} {altitude:4.1f} km M {mach:.1f}: reference exit M "
          f"{ref['exit_mach']:.5f} (error {ref['exit_mach_error']:.1e}), J error "
          f"{ref['cost_error']:.1e}; gradient rel. error {check['max_rel_error']:.1e}")
     return {
@@ -333,7 +328,7 @@ def _nominal_on_actual(actual: Plant, inlets: np.ndarray, points: np.ndarray,
         entries.append({"altitude_km": float(altitude), "mach": float(mach),
                         "exit_mach": float(flown.exit_mach[i]), "cost": float(flown.cost[i]),
                         "choked": bool(flown.choked[i]), "reference": ref})
-        _log(f"nominal optimum on actual plant {altitude:4.1f} km M {mach:.1f}: exit M "
+        log(f"nominal optimum on actual plant {altitude:4.1f} km M {mach:.1f}: exit M "
              f"{flown.exit_mach[i]:.4f}, J {flown.cost[i]:.4f}")
     return {"points": entries, "mean_cost": float(np.mean(flown.cost)),
             "mean_reference_cost": float(np.mean([e["reference"]["cost"] for e in entries])),
@@ -403,12 +398,12 @@ def run(args: argparse.Namespace) -> int:
     paths["metrics"].write_text(json.dumps(metrics, indent=2) + "\n")
     table.to_csv(paths["currents"], index=False)
     for kind, s in metrics["plants"].items():
-        _log(f"{kind}: 9-point mean J {s['mean_cost']:.4f} (reference "
+        log(f"{kind}: 9-point mean J {s['mean_cost']:.4f} (reference "
              f"{s['mean_reference_cost']:.4f}), exit M {s['exit_mach_range'][0]:.3f}-"
              f"{s['exit_mach_range'][1]:.3f}, max reference exit-Mach error "
              f"{s['max_reference_exit_mach_error']:.1e}")
     n = metrics["nominal_optimum_on_actual"]
-    _log(f"nominal optimum on the actual plant: 9-point mean J {n['mean_cost']:.4f}")
-    _log(f"optimum: {time.perf_counter() - start:.1f} s")
+    log(f"nominal optimum on the actual plant: 9-point mean J {n['mean_cost']:.4f}")
+    log(f"optimum: {time.perf_counter() - start:.1f} s")
     return 0
 

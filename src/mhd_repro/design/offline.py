@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,14 +33,14 @@ import torch
 from scipy.interpolate import RegularGridInterpolator
 
 from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
-from .config import PLANT_SECTIONS, Config, Envelope, load_config
+from ..config import PLANT_SECTIONS, Config, Envelope, load_config
 from .fitting import minimise, split
-from .flight import report_index, verification_points
 from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
                        state_features, tensor as t)
-from .plant import Plant, exit_mach_cost, mach_number
-from .portable import sqrt
-from . import outputs
+from ..physics.plant import Plant, exit_mach_cost, mach_number
+from ..portable import sqrt
+from ..progress import log
+from .. import outputs
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "offline", "verification")
 """The config sections this stage reads; its rule tracks exactly these as params."""
@@ -51,18 +50,7 @@ TRUST_WEIGHT = 100.0
 """Weight of the trust-region penalty, per (log alpha)^2 outside the region."""
 
 
-def log(message: str) -> None:
-    """Progress line on stderr (the workflow's log)."""
-    print(message, file=sys.stderr, flush=True)
-
-
 # --- pieces -----------------------------------------------------------------------------
-def sample_inlets(config: Config, rng: np.random.Generator, n: int):
-    """n flight conditions uniform over the envelope: (altitude km (n,), Mach (n,))."""
-    env = config.envelope
-    return rng.uniform(*env.altitude_km, n), rng.uniform(*env.mach, n)
-
-
 def uniform_log_alpha(groups: int = 25) -> np.ndarray:
     """(N,) log alpha whose Gaussian-basis profile best fits a uniform unit current."""
     basis = gaussian_basis(groups).numpy()
@@ -309,7 +297,7 @@ def run_design(config: Config) -> Design:
     cmax = config.limits.current_max
     sigma = settings["perturbation"]
 
-    altitude, mach = sample_inlets(config, rng, settings["states_per_sensor"])
+    altitude, mach = config.envelope.sample(rng, settings["states_per_sensor"])
     inlet = plant.inlet(altitude, mach)
     baseline = baseline_log_alpha(plant, altitude, mach, settings, config.envelope)
 
@@ -352,7 +340,7 @@ def run_design(config: Config) -> Design:
 
 def evaluate(config: Config, controllers: list[Controller]) -> dict:
     """Exit Mach and cost of the controllers at the 9 points, nominal and actual plant."""
-    alt, mach = verification_points(config)
+    alt, mach = config.verification.points()
     out = {"altitude_km": alt.tolist(), "mach": mach.tolist()}
     for kind in Plant.KINDS:
         plant = Plant(config, kind)
@@ -407,7 +395,7 @@ def run(args) -> int:
     metrics = {"design": design.metrics, "points": evaluate(config, design.controllers)}
     rp = config.verification.report_point
     pts = metrics["points"]
-    k = report_index(config)
+    k = config.verification.report_index()
     metrics["report_point"] = {
         "altitude_km": rp.altitude_km, "mach": rp.mach,
         "exit_mach_nominal": pts["nominal"]["exit_mach"][k],

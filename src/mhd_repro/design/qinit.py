@@ -18,13 +18,14 @@ import numpy as np
 import torch
 
 from .closed_loop import policy_log_alpha, rollout, section_currents
-from .config import Config, load_config
+from ..config import Config, load_config
 from .fitting import minimise, split
 from .networks import QNetwork, state_features, tensor as t
-from .offline import load_design, log, sample_inlets
-from .plant import Plant
-from .portable import sqrt
-from . import outputs
+from ..progress import log
+from .offline import load_design
+from ..physics.plant import Plant
+from ..portable import sqrt
+from .. import outputs
 
 CONFIG_SECTIONS = ("channel", "gas", "plasma", "limits", "cost", "integrator", "seed",
                    "envelope", "offline", "exploration")
@@ -39,7 +40,7 @@ def q_samples(config: Config, controllers, values, rng: np.random.Generator, ind
     sections = len(controllers)
     sigma = config.raw["offline"]["perturbation"]
     eps = config.exploration
-    altitude, mach = sample_inlets(config, rng, n)
+    altitude, mach = config.envelope.sample(rng, n)
     offsets = sigma * rng.standard_normal((n, sections, controllers[0].basis.shape[1]))
     w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets).states[:, index]
     w = w[np.all(np.isfinite(w), axis=1)]

@@ -14,7 +14,7 @@ from typing import Callable
 import torch
 from torch.func import functional_call, jacrev
 
-from . import portable
+from .. import portable
 
 
 def flat_parameters(module: torch.nn.Module) -> torch.Tensor:

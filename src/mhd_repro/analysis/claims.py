@@ -22,8 +22,8 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from . import outputs
-from .cases import CASE_KEYS
+from .. import outputs
+from ..cases import CASE_KEYS
 from .sweeps import add_run_arguments, parse_runs, read_metrics
 from .tables import to_markdown
 

@@ -16,7 +16,7 @@ import math
 import numba
 import numpy as np
 
-from .config import Config
+from ..config import Config
 from .constants import AIR_MOLECULE_MASS, ELEMENTARY_CHARGE
 
 # No fast-math: with it (even without 'nnan'/'ninf') a kernel compiled in the running

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from .networks import DTYPE, Controller
-from .plant import Plant, mach_number
+from ..physics.plant import Plant, mach_number
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .atmosphere import ALTITUDE_RANGE_M
-from .config import Config, load_config
+from ..config import Config, load_config
 from .plant import Plant, PassResult, mach_number
 
 

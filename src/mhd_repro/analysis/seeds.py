@@ -26,9 +26,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from . import outputs
-from .cases import CASE_KEYS as CASES
-from .cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from .. import outputs
+from ..cases import CASE_KEYS as CASES
+from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 from .sweeps import add_run_arguments, collect, parse_runs
 from .tables import CASE_NAMES, to_markdown
 
