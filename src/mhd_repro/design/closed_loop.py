@@ -56,6 +56,12 @@ def policy_log_alpha(controller: Controller, w: np.ndarray) -> np.ndarray:
         return controller.log_alpha(torch.as_tensor(w, dtype=DTYPE)).numpy()
 
 
+def explore(rng: np.random.Generator, eps: float, shape) -> np.ndarray:
+    """Eqs. 8-9: the log-alpha offset log(1 + e) of exploring controls alpha x (1 + e),
+    e uniform in [-eps, eps] (``config.exploration``), of the given shape."""
+    return np.log1p(rng.uniform(-eps, eps, shape))
+
+
 def section_currents(controller: Controller, log_alpha: np.ndarray) -> np.ndarray:
     """(batch, N) log alpha -> (batch, groups per section) currents, A/m^2 (Eq. 4)."""
     with torch.no_grad():

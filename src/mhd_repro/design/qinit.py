@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .closed_loop import policy_log_alpha, rollout, section_currents
+from .closed_loop import explore, policy_log_alpha, rollout, section_currents
 from ..config import Config, load_config
 from .fitting import minimise, split
 from .networks import QNetwork, state_features, tensor as t
@@ -45,7 +45,7 @@ def q_samples(config: Config, controllers, values, rng: np.random.Generator, ind
     w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets).states[:, index]
     w = w[np.all(np.isfinite(w), axis=1)]
     z = policy_log_alpha(controllers[index], w)
-    z = z + np.log1p(rng.uniform(-eps, eps, z.shape))              # Eqs. 8-9
+    z = z + explore(rng, eps, z.shape)
     w_next, utility, choked, _ = plant.section(w, section_currents(controllers[index], z), index)
     q = utility.copy()
     if index + 1 < sections:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..design.closed_loop import explore
 
 
 @dataclass(frozen=True)
@@ -44,5 +45,5 @@ def exploration_offset(rng: np.random.Generator, sections: int, basis: int, eps:
     if section is None:
         section = int(rng.integers(sections))
     offset = np.zeros((sections, basis))
-    offset[section] = np.log1p(rng.uniform(-eps, eps, basis))
+    offset[section] = explore(rng, eps, basis)
     return section, offset
