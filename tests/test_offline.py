@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from conftest import small_config
-from mhd_repro.design import offline, qinit
+from mhd_repro.design import baseline_policy, offline, qinit
 from mhd_repro.design.closed_loop import rollout
 from mhd_repro.physics.plant import Plant, mach_number
 
@@ -21,17 +21,17 @@ def test_value_of_exit_is_the_exit_cost():
 
 def test_uniform_log_alpha_gives_a_nearly_uniform_profile():
     from mhd_repro.design.networks import gaussian_basis
-    profile = np.exp(offline.uniform_log_alpha(25)) @ gaussian_basis(25).numpy().T
+    profile = np.exp(baseline_policy.uniform_log_alpha(25)) @ gaussian_basis(25).numpy().T
     assert np.max(np.abs(profile - 1.0)) < 0.05
 
 
 def test_best_uniform_current_beats_its_neighbours():
     config = small_config()
     plant = Plant(config, "nominal")
-    j = offline.interpolated_uniform_current(plant, np.array([30.0]), np.array([8.0]),
-                                             (2.0, 100.0, 40),
-                                             config.raw["offline"]["baseline_grid"],
-                                             config.envelope)
+    j = baseline_policy.interpolated_uniform_current(plant, np.array([30.0]), np.array([8.0]),
+                                                     (2.0, 100.0, 40),
+                                                     config.offline.baseline_grid,
+                                                     config.envelope)
     costs = [plant.fly(30.0, 8.0, np.full((1, 100), j[0] * f)).cost[0] for f in (0.9, 1.0, 1.1)]
     assert costs[1] < costs[0] and costs[1] < costs[2]
 

@@ -15,13 +15,13 @@ from gymnasium import spaces
 
 from .design.closed_loop import section_currents
 from .config import Config, load_config
-from .online.flight import Flight, flight
+from .online.flight import Trajectory, trajectory
 from .design.networks import N_BASIS, Controller
 from .physics.plant import Plant, mach_number
 
 ALPHA_MIN = 1e-3
 """Smallest basis weight alpha, A/m^2: below it a section's beam is off in effect (the
-same floor as ``offline.uniform_log_alpha``)."""
+same floor as ``design.baseline_policy.uniform_log_alpha``)."""
 
 
 class ChannelEnv(gymnasium.Env):
@@ -36,8 +36,8 @@ class ChannelEnv(gymnasium.Env):
     flight : {"envelope", "trajectory"}
         "envelope": each reset draws altitude and Mach uniformly over the envelope.
         "trajectory": each reset takes the next time step of the on-line flight (spec
-        section 6, ``flight.flight``): legs of ``online.leg_steps`` passes, Mach 7.2 ->
-        8.8 then back, one altitude per leg; a seeded reset restarts it.
+        section 6, ``online.flight.trajectory``): legs of ``online.leg_steps`` passes,
+        Mach 7.2 -> 8.8 then back, one altitude per leg; a seeded reset restarts it.
 
     Observation: w_i = [rho (kg/m^3), v (m/s), P (Pa), n_e (1/m^3)], float64 (4,), in SI
     units as the plant uses them; bounds (0, inf): the model sets no upper limit. Where
@@ -77,7 +77,7 @@ class ChannelEnv(gymnasium.Env):
         self.observation_space = spaces.Box(0.0, np.inf, (4,), np.float64)
         self.action_space = spaces.Box(np.log(ALPHA_MIN), np.log(lim.current_max),
                                        (N_BASIS,), np.float64)
-        self._trajectory: Flight | None = None
+        self._trajectory: Trajectory | None = None
         self._time_step = 0
         self._done = True   # no episode until reset()
 
@@ -98,9 +98,9 @@ class ChannelEnv(gymnasium.Env):
             return (float(self.np_random.uniform(*env.altitude_km)),
                     float(self.np_random.uniform(*env.mach)))
         if self._trajectory is None or self._time_step == len(self._trajectory.mach):
-            # two legs at a time (up, then down): the draws continue flight()'s sequence
-            self._trajectory = flight(self.config, 2 * self.config.raw["online"]["leg_steps"],
-                                      self.np_random)
+            # two legs at a time (up, then down): the draws continue trajectory()'s sequence
+            self._trajectory = trajectory(self.config, 2 * self.config.online.leg_steps,
+                                          self.np_random)
             self._time_step = 0
         k, self._time_step = self._time_step, self._time_step + 1
         return float(self._trajectory.altitude_km[k]), float(self._trajectory.mach[k])

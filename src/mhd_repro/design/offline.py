@@ -4,8 +4,8 @@ Mixed predictive control and dynamic programming, backwards over the sensors:
 
     for each sweep:
         sample states at every sensor: inlet states over the envelope flown through the
-            upstream sections, with alpha perturbed by exp(0.3 N(0,1)) so that each
-            controller sees states off its own path
+            upstream sections, with alpha perturbed by exp(perturbation N(0,1)) (0.3) so
+            that each controller sees states off its own path
         for i = 4, 3, 2, 1:
             fit section predictor i: (w_i, log alpha_i) -> (w_{i+1}, U_i) on nominal passes
             design controller i: minimise U_i + V*(i+1)(w_{i+1}), both predicted
@@ -14,8 +14,11 @@ Mixed predictive control and dynamic programming, backwards over the sensors:
                 on the nominal plant
     V*(5) is the exit cost p1 (M_5 - M_e)^2.
 
-The first sweep flies a baseline (the best uniform current for each flight condition);
-later sweeps fly the designed controllers. Outputs: the networks (``design.pt``) and
+The first sweep has no designed controllers yet: it flies the baseline policy (the best
+uniform current for each flight condition, ``baseline_policy``), fits each controller to it,
+spreads its first predictor samples wide and fits the controllers' and predictors'
+standardisation statistics; later sweeps fly and start from the designed controllers
+(``SweepStart``, the one place the two differ). Outputs: the networks (``design.pt``) and
 ``design_metrics.json`` with the design's exit Mach and cost at the 9 points of Eq. 20 on
 the nominal model and on the actual plant (the paper's "before").
 """
@@ -26,17 +29,17 @@ import argparse
 import json
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.interpolate import RegularGridInterpolator
 
+from .baseline_policy import baseline_log_alpha, fixed_policy_states
 from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
-from ..config import PLANT_SECTIONS, Config, Envelope, load_config
-from .fitting import minimise, split
-from .networks import (Controller, SectionPredictor, ValueNetwork, gaussian_basis,
-                       state_features, tensor as t)
+from ..config import PLANT_SECTIONS, Config, Offline, load_config
+from .fitting import fit_controller, fit_predictor, fit_value, minimise
+from .networks import Controller, SectionPredictor, ValueNetwork, tensor as t
 from ..physics.plant import Plant, exit_mach_cost, mach_number
 from ..portable import sqrt
 from ..progress import log
@@ -51,42 +54,6 @@ TRUST_WEIGHT = 100.0
 
 
 # --- pieces -----------------------------------------------------------------------------
-def uniform_log_alpha(groups: int = 25) -> np.ndarray:
-    """(N,) log alpha whose Gaussian-basis profile best fits a uniform unit current."""
-    basis = gaussian_basis(groups).numpy()
-    alpha, *_ = np.linalg.lstsq(basis, np.ones(groups), rcond=None)
-    return np.log(np.clip(alpha, 1e-3, None))
-
-
-def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np.ndarray,
-                                 scan: tuple[float, float, int], grid: tuple[int, int],
-                                 envelope: Envelope) -> np.ndarray:
-    """(n,) the uniform current, A/m^2, of least cost J at each flight condition (the
-    design's baseline; ``optimum.best_of_uniform_scan`` is the optimiser's unrefined,
-    per-pass scan).
-
-    A log-spaced scan refined by a parabola through the best three points (in log j), run
-    on a ``grid`` (altitudes x Machs) over the envelope and interpolated bilinearly in
-    (altitude, Mach, log j): the best uniform current is smooth in the flight condition,
-    and scanning every sampled condition took a quarter of the design's time.
-    """
-    nodes = (np.linspace(*envelope.altitude_km, int(grid[0])),
-             np.linspace(*envelope.mach, int(grid[1])))
-    alt, mch = (a.ravel() for a in np.meshgrid(*nodes, indexing="ij"))
-    currents = np.geomspace(scan[0], scan[1], int(scan[2]))
-    n, m = len(alt), len(currents)
-    cost = plant.uniform_costs(plant.inlet(alt, mch), currents)
-    k = np.clip(np.argmin(cost, axis=1), 1, m - 2)
-    rows = np.arange(n)
-    c0, c1, c2 = cost[rows, k - 1], cost[rows, k], cost[rows, k + 1]
-    step = np.log(currents[1] / currents[0])
-    denom = c0 - 2 * c1 + c2
-    shift = np.where(denom > 0, 0.5 * (c0 - c2) / np.where(denom > 0, denom, 1.0), 0.0)
-    log_best = (np.log(currents[k]) + np.clip(shift, -1, 1) * step).reshape(len(nodes[0]), -1)
-    interpolate = RegularGridInterpolator(nodes, log_best)
-    return np.exp(interpolate(np.column_stack([altitude_km, mach])))
-
-
 def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
     """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4), differentiable (torch;
     Mach number as ``plant.mach_number``, exit term ``plant.exit_mach_cost``)."""
@@ -117,55 +84,7 @@ def section_transitions(plant: Plant, index: int, controller: Controller, w: np.
             section_integral(plant, index, w_next[keep], u[keep]))
 
 
-def fly_fixed(plant: Plant, inlet: np.ndarray, log_alpha: np.ndarray) -> np.ndarray:
-    """States (n, sensors, 4) of passes flown with given log alpha (n, sections, N)."""
-    basis = gaussian_basis(plant.config.groups_per_section).numpy()
-    sections = log_alpha.shape[1]
-    states = np.full((len(inlet), sections + 1, 4), np.nan)
-    states[:, 0] = inlet
-    for i in range(sections):
-        rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
-        currents = np.minimum(np.exp(log_alpha[rows, i]) @ basis.T,
-                              plant.config.limits.current_max)
-        states[rows, i + 1] = plant.section(states[rows, i], currents, i)[0]
-    return states
-
-
 # --- the design -------------------------------------------------------------------------
-@dataclass
-class Design:
-    controllers: list[Controller]
-    values: list[ValueNetwork]
-    predictors: list[SectionPredictor]
-    metrics: dict
-
-
-def fit_predictor(predictor: SectionPredictor, w, z, w_next, u, settings, generator,
-                  refit_statistics: bool, gamma: float) -> dict:
-    """Fit predictor i on samples; returns held-out errors against a mean-increment baseline."""
-    w, z, w_next, u = t(w), t(z), t(w_next), t(u)
-    inc = state_features(w_next) - state_features(w)
-    if refit_statistics:
-        predictor.features.fit(state_features(w))
-        predictor.controls.fit(z)
-        predictor.increment.fit(inc)
-        predictor.utility.fit(u[:, None])
-    target = torch.cat([predictor.increment(inc), predictor.utility(u[:, None])], 1)
-    train, held = split(len(w), settings["held_out"], generator)
-    x, target_train = predictor.inputs(w[train], z[train]), target[train]
-    minimise(lambda: ((predictor.net(x) - target_train) ** 2).mean(),
-             predictor.net.parameters(), settings["fit_iterations"])
-    with torch.no_grad():
-        err = predictor.standardised(w[held], z[held]) - target[held]
-        trivial = target[held] - target[train].mean(0)
-        w_hat, _ = predictor(w[held], z[held])
-        mach_err = (mach_number(w_hat.numpy(), gamma) - mach_number(w_next[held].numpy(), gamma))
-    return {"held_out_rms": sqrt(err.pow(2).mean(0)).tolist(),
-            "trivial_rms": sqrt(trivial.pow(2).mean(0)).tolist(),
-            "next_mach_rms": float(np.sqrt(np.mean(mach_err ** 2))),
-            "samples": int(len(w))}
-
-
 def design_controller(controller: Controller, predictor: SectionPredictor, value_next, w,
                       centre, radius: float, iterations: int) -> float:
     """Minimise the predicted U_i + V*(i+1)(w_{i+1}) over controller i's weights.
@@ -193,74 +112,84 @@ def design_controller(controller: Controller, predictor: SectionPredictor, value
         return float(predicted()[0])
 
 
-def fit_value(value: ValueNetwork, w, cost, settings, generator) -> float:
-    """Fit V*(i) to achieved costs-to-go; returns the held-out RMS in cost units."""
-    w, cost = t(w), t(cost)
-    value.features.fit(state_features(w))
-    value.target.fit(cost[:, None])
-    target = value.target(cost[:, None])[:, 0]
-    train, held = split(len(w), settings["held_out"], generator)
-    x, target_train = value.inputs(w[train]), target[train]
-    minimise(lambda: ((value.net(x)[:, 0] - target_train) ** 2).mean(),
-             value.net.parameters(), settings["fit_iterations"])
-    with torch.no_grad():
-        return float(sqrt((value(w[held]) - cost[held]).pow(2).mean()))
+@dataclass
+class Design:
+    """The off-line design: one controller, V* network and section predictor per section
+    (sensor i's at index i - 1), and the metrics of its sweeps."""
+
+    controllers: list[Controller]
+    values: list[ValueNetwork]
+    predictors: list[SectionPredictor]
+    metrics: dict
 
 
-def baseline_log_alpha(plant: Plant, altitude: np.ndarray, mach: np.ndarray, settings: dict,
-                       envelope: Envelope) -> np.ndarray:
-    """(n, sections, N) log alpha of the baseline policy: at each flight condition the
-    best uniform current (``interpolated_uniform_current``) in every section."""
-    config = plant.config
-    sections = config.channel.sensors - 1
-    per = config.groups_per_section
-    base = np.log(interpolated_uniform_current(plant, altitude, mach,
-                                               settings["baseline_currents"],
-                                               settings["baseline_grid"], envelope))
-    baseline = np.broadcast_to(base[:, None, None] + uniform_log_alpha(per)[None, None, :],
-                               (len(base), sections, len(uniform_log_alpha(per)))).copy()
-    log(f"offline: baseline uniform currents {np.exp(base).min():.1f}-{np.exp(base).max():.1f} A/m^2")
-    return baseline
+@dataclass(frozen=True)
+class SweepStart:
+    """Where a sweep starts: the one place the first sweep differs from the later ones.
 
-
-def start_policy(controller: Controller, w: np.ndarray, baseline: np.ndarray | None,
-                 settings: dict) -> tuple[np.ndarray, float]:
-    """Where controller i's design starts: (centre log alpha (n, N), spread of the first
-    round's samples around it).
-
-    First sweep (``baseline`` given): the controller is fitted to the baseline policy and
-    the predictor's data spread wide (``predictor_spread``); later sweeps start from the
-    controller as designed, with the perturbation's spread.
+    The first sweep (``baseline`` given, (n, sections, N) log alpha of the baseline policy
+    at the n sampled inlets) has no designed controllers yet: it flies the baseline
+    policy, fits each controller to it before designing it, spreads its first round of
+    predictor samples by ``predictor_spread`` and fits the controllers' and predictors'
+    standardisation statistics (kept ever after). Later sweeps (``baseline`` None) fly the
+    controllers as designed and start each design from them, spread by ``perturbation``.
     """
-    if baseline is None:
-        return policy_log_alpha(controller, w), settings["perturbation"]
-    controller.features.fit(state_features(t(w)))
-    x, target = controller.inputs(t(w)), t(baseline)
-    minimise(lambda: ((controller.net(x) - target) ** 2).mean(),
-             controller.net.parameters(), settings["fit_iterations"])
-    return baseline, settings["predictor_spread"]
+
+    baseline: np.ndarray | None
+    spread: float
+    """Spread of the first design round's log alpha samples around the start (dimensionless)."""
+
+    @property
+    def refit_statistics(self) -> bool:
+        """Whether the predictors' standardisation statistics are fitted (first sweep)."""
+        return self.baseline is not None
+
+    def states(self, plant: Plant, controllers: list[Controller], inlet: np.ndarray,
+               offsets: np.ndarray) -> np.ndarray:
+        """(n, sensors, 4) the sweep's states: the inlets (n, 4) flown with log alpha
+        perturbed by ``offsets`` (n, sections, N); NaN past a choke."""
+        if self.baseline is None:
+            return rollout(plant, controllers, inlet, 0, offsets).states
+        return fixed_policy_states(plant, inlet, self.baseline + offsets)
+
+    def centre(self, controller: Controller, index: int, rows: np.ndarray, w: np.ndarray,
+               settings: Offline) -> np.ndarray:
+        """(n, N) log alpha controller ``index`` starts its design from at states w (the
+        sweep's states ``rows`` at its sensor); the first sweep fits the controller to it."""
+        if self.baseline is None:
+            return policy_log_alpha(controller, w)
+        target = self.baseline[rows, index]
+        fit_controller(controller, w, target, settings.fit_iterations)
+        return target
+
+
+def sweep_start(sweep: int, baseline: np.ndarray, settings: Offline) -> SweepStart:
+    """Where sweep ``sweep`` (0-based) starts (``SweepStart``)."""
+    if sweep == 0:
+        return SweepStart(baseline, settings.predictor_spread)
+    return SweepStart(None, settings.perturbation)
 
 
 def design_rounds(plant: Plant, i: int, w: np.ndarray, controller: Controller,
-                  predictor: SectionPredictor, value_next, centre: np.ndarray, spread: float,
-                  settings: dict, rng: np.random.Generator, gen: torch.Generator,
-                  refit_statistics: bool) -> tuple[dict, float]:
+                  predictor: SectionPredictor, value_next, centre: np.ndarray,
+                  start: SweepStart, settings: Offline, rng: np.random.Generator,
+                  gen: torch.Generator) -> tuple[dict, float]:
     """``design_rounds`` rounds of: sample log alpha around the centre, fly section i on
     the nominal plant, refit predictor i on all samples so far, design controller i
-    against it, recentre on the new design. Returns (the last fit, the predicted
-    objective)."""
-    data = None
-    for rnd in range(settings["design_rounds"]):
+    against it, recentre on the new design. The first round starts from ``centre`` with
+    the sweep's spread; later ones from the design, spread by ``perturbation``. Returns
+    (the last fit, the predicted objective)."""
+    data, spread = None, start.spread
+    for rnd in range(settings.design_rounds):
         z = centre + spread * rng.standard_normal(centre.shape)
         new = section_transitions(plant, i, controller, w, z)
         data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
         fit = fit_predictor(predictor, *data, settings, gen,
-                            refit_statistics=(refit_statistics and rnd == 0),
+                            refit_statistics=(start.refit_statistics and rnd == 0),
                             gamma=plant.gamma)
         predicted = design_controller(controller, predictor, value_next, w,
-                                      centre, spread, settings["design_iterations"])
-        centre = policy_log_alpha(controller, w)
-        spread = settings["perturbation"]
+                                      centre, spread, settings.design_iterations)
+        centre, spread = policy_log_alpha(controller, w), settings.perturbation
     return fit, predicted
 
 
@@ -276,66 +205,74 @@ def judge_on_plant(plant: Plant, i: int, w: np.ndarray, controller: Controller, 
     return float(np.mean(section_integral(plant, i, w_next[ok], u[ok]) + v_next)), choked
 
 
+def design_sensor(plant: Plant, i: int, states: np.ndarray, start: SweepStart,
+                  design: Design, settings: Offline, rng: np.random.Generator,
+                  gen: torch.Generator) -> dict:
+    """Sensor i + 1's step of a sweep, from the sweep's states (n, sensors, 4) that reach
+    it: design controller i against V*(i+2) (the exit cost past the last section), judge
+    it on the nominal plant, fit V*(i+1) to the costs-to-go the controllers i.. achieve.
+    Returns its metrics."""
+    rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
+    w = states[rows, i]
+    controller, value = design.controllers[i], design.values[i]
+    last = i + 1 == len(design.values)
+    value_next = partial(exit_cost_torch, plant.config) if last else design.values[i + 1]
+    centre = start.centre(controller, i, rows, w, settings)
+    fit, predicted = design_rounds(plant, i, w, controller, design.predictors[i], value_next,
+                                   centre, start, settings, rng, gen)
+    actual, choked = judge_on_plant(plant, i, w, controller, value_next)
+    cost_to_go = rollout(plant, design.controllers, w, i).cost
+    value_rms = fit_value(value, w, cost_to_go, settings, gen)
+    return {"sensor": i + 1, "predictor": fit, "predicted_objective": predicted,
+            "plant_objective": actual, "choked_fraction": float(choked.mean()),
+            "value_held_out_rms": value_rms, "states": int(len(rows))}
+
+
 def run_design(config: Config) -> Design:
     """The whole off-line design; deterministic under ``config.seed``.
 
     sample inlets over the envelope; baseline policy = best uniform current
-    for each sweep:
+    for each sweep (where it starts: ``sweep_start``):
         fly the inlets to every sensor (sweep 1: the baseline, later: the controllers),
             with log alpha perturbed
-        for sensor i = 4..1 (V*(5) = the exit cost):
+        for sensor i = 4..1 (V*(5) = the exit cost; ``design_sensor``):
             start from the baseline (sweep 1) or the designed controller
             rounds: sample, fit predictor i, design controller i against V*(i+1)
             judge the design on the nominal plant; fit V*(i) to the costs-to-go
     """
-    settings = config.raw["offline"]
+    settings = config.offline
     rng = np.random.default_rng(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
     plant = Plant(config, "nominal")
     sections = config.channel.sensors - 1
     per = config.groups_per_section
     cmax = config.limits.current_max
-    sigma = settings["perturbation"]
 
-    altitude, mach = config.envelope.sample(rng, settings["states_per_sensor"])
+    altitude, mach = config.envelope.sample(rng, settings.states_per_sensor)
     inlet = plant.inlet(altitude, mach)
     baseline = baseline_log_alpha(plant, altitude, mach, settings, config.envelope)
 
+    # built in this order: their initial weights are the generator's first draws
     controllers = [Controller(gen, groups=per, current_max=cmax) for _ in range(sections)]
     predictors = [SectionPredictor(gen) for _ in range(sections)]
     values = [ValueNetwork(gen) for _ in range(sections)]
-    metrics: dict = {"sweeps": []}
-    value_exit = lambda w: exit_cost_torch(config, w)  # noqa: E731  (V*(5))
+    design = Design(controllers, values, predictors, {"sweeps": []})
 
-    for sweep in range(settings["design_sweeps"]):
-        offsets = sigma * rng.standard_normal(baseline.shape)
-        if sweep == 0:
-            states = fly_fixed(plant, inlet, baseline + offsets)
-        else:
-            states = rollout(plant, controllers, inlet, 0, offsets).states
+    for sweep in range(settings.design_sweeps):
+        start = sweep_start(sweep, baseline, settings)
+        offsets = settings.perturbation * rng.standard_normal(baseline.shape)
+        states = start.states(plant, controllers, inlet, offsets)
         sweep_metrics = []
         for i in reversed(range(sections)):
             t0 = time.time()
-            rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
-            w = states[rows, i]
-            value_next = values[i + 1] if i + 1 < sections else value_exit
-            centre, spread = start_policy(controllers[i], w,
-                                          baseline[rows, i] if sweep == 0 else None, settings)
-            fit, predicted = design_rounds(plant, i, w, controllers[i], predictors[i],
-                                           value_next, centre, spread, settings, rng, gen,
-                                           refit_statistics=sweep == 0)
-            actual, choked = judge_on_plant(plant, i, w, controllers[i], value_next)
-            ctg = rollout(plant, controllers, w, i).cost
-            value_rms = fit_value(values[i], w, ctg, settings, gen)
-            entry = {"sensor": i + 1, "predictor": fit, "predicted_objective": predicted,
-                     "plant_objective": actual, "choked_fraction": float(choked.mean()),
-                     "value_held_out_rms": value_rms, "states": int(len(rows))}
+            entry = design_sensor(plant, i, states, start, design, settings, rng, gen)
             sweep_metrics.append(entry)
-            log(f"offline: sweep {sweep + 1} sensor {i + 1}: predicted {predicted:.3f}, "
-                f"plant {actual:.3f}, next-Mach rms {fit['next_mach_rms']:.4f}, "
-                f"V* rms {value_rms:.3f} ({time.time() - t0:.2f} s)")
-        metrics["sweeps"].append(sweep_metrics)
-    return Design(controllers, values, predictors, metrics)
+            log(f"offline: sweep {sweep + 1} sensor {i + 1}: predicted "
+                f"{entry['predicted_objective']:.3f}, plant {entry['plant_objective']:.3f}, "
+                f"next-Mach rms {entry['predictor']['next_mach_rms']:.4f}, "
+                f"V* rms {entry['value_held_out_rms']:.3f} ({time.time() - t0:.2f} s)")
+        design.metrics["sweeps"].append(sweep_metrics)
+    return design
 
 
 def evaluate(config: Config, controllers: list[Controller]) -> dict:

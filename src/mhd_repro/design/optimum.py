@@ -106,8 +106,8 @@ class OptimumResult:
 def best_of_uniform_scan(plant: Plant, inlet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The best uniform j_b (A/m^2) of a log-spaced scan over the allowed range, and its
     cost, for each inlet state (batch, 4): a scan point, not refined (the optimiser's
-    start). ``offline.interpolated_uniform_current`` is the design's refined, interpolated
-    counterpart."""
+    start). ``baseline_policy.interpolated_uniform_current`` is the design's refined,
+    interpolated counterpart."""
     lim = plant.config.limits
     grid = np.unique(np.concatenate([[lim.current_min], np.geomspace(
         max(lim.current_min, 0.1), lim.current_max, UNIFORM_SCAN)]))

@@ -3,8 +3,9 @@
 For each sensor i, Q*(w_i, alpha_i) = U_i(w_i, alpha_i) + V*(i+1)(w_{i+1}) on the nominal
 model, with V*(5) the exit cost (which the plant books into U_4, as the on-line Monte
 Carlo targets do). Samples: states at sensor i flown by the designed controllers with
-upstream alpha perturbed by exp(0.3 N(0,1)), and alpha_i = policy x (1 + eps), eps uniform
-in the exploration range, the controls the on-line phase will try.
+upstream alpha perturbed by exp(0.3 N(0,1)) (the design's ``perturbation``), and
+alpha_i = policy x (1 + eps), eps uniform in the exploration range, the controls the
+on-line phase will try.
 """
 
 from __future__ import annotations
@@ -38,10 +39,10 @@ def q_samples(config: Config, controllers, values, rng: np.random.Generator, ind
     """Samples of Eq. 7 at sensor ``index`` (0-based): (w (m, 4), log alpha (m, N), Q (m,))."""
     plant = Plant(config, "nominal")
     sections = len(controllers)
-    sigma = config.raw["offline"]["perturbation"]
+    perturbation = config.offline.perturbation
     eps = config.exploration
     altitude, mach = config.envelope.sample(rng, n)
-    offsets = sigma * rng.standard_normal((n, sections, controllers[0].basis.shape[1]))
+    offsets = perturbation * rng.standard_normal((n, sections, controllers[0].basis.shape[1]))
     w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets).states[:, index]
     w = w[np.all(np.isfinite(w), axis=1)]
     z = policy_log_alpha(controllers[index], w)
@@ -76,14 +77,14 @@ def fit_q_network(q_net: QNetwork, w, z, q, iterations: int, held_out: float,
 def initialise_q_networks(config: Config, design_path: Path):
     """(q_networks, metrics) from the design; deterministic under ``config.seed``."""
     controllers, values, _ = load_design(config, design_path)
-    settings = config.raw["offline"]
+    settings = config.offline
     rng = np.random.default_rng([config.seed, 7])
     gen = torch.Generator().manual_seed(config.seed + 7)
     q_networks, metrics = [], []
     for i in range(len(controllers)):
-        w, z, q = q_samples(config, controllers, values, rng, i, settings["q_samples_per_sensor"])
+        w, z, q = q_samples(config, controllers, values, rng, i, settings.q_samples_per_sensor)
         q_net = QNetwork(gen)
-        fit = fit_q_network(q_net, w, z, q, settings["fit_iterations"], settings["held_out"], gen)
+        fit = fit_q_network(q_net, w, z, q, settings.fit_iterations, settings.held_out, gen)
         fit["sensor"] = i + 1
         log(f"qinit: sensor {i + 1}: Q held-out rms {fit['held_out_rms']:.4f} "
             f"(target std {fit['target_std']:.3f}, {fit['samples']} samples)")
