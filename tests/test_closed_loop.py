@@ -13,7 +13,7 @@ import torch
 from mhd_repro.design.closed_loop import exit_mach, rollout
 from mhd_repro.config import load_config
 from mhd_repro.design.networks import Controller
-from mhd_repro.online.flight import Flight
+from mhd_repro.online.flight import Trajectory
 from mhd_repro.online.levenberg_marquardt import flat_parameters
 from mhd_repro.online.common import make_learner, monte_carlo_samples
 from mhd_repro.physics.plant import Plant, mach_number
@@ -118,9 +118,9 @@ def test_the_learner_turns_choked_passes_into_finite_targets(small_offline):
     config, design, q_nets, _ = small_offline
     learner = make_learner(config, "sequential", design, q_nets, 3, 0.35)
     learner.controllers = [saturated_controller(30.0) for _ in range(4)]
-    learner.trajectory = Flight(np.array(ALTITUDE), np.array(MACH))
+    learner.trajectory = Trajectory(np.array(ALTITUDE), np.array(MACH))
     for reached in ([0, 1, 2, 3], [0, 1], [0, 1, 2, 3]):
-        episode, _ = learner.fly(explore=0)      # exploration cannot lift the clamp
+        episode, _ = learner.time_step(explore=0)      # exploration cannot lift the clamp
         log = learner.flight_log[-1]
         assert np.all(episode.currents[np.isfinite(episode.currents)] == 30.0)
         assert log["choked"] == (log["altitude_km"] != 27.0)

@@ -12,15 +12,15 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from mhd_repro.config import load_config
-from mhd_repro.online.flight import flight
+from mhd_repro.online.flight import trajectory
 from mhd_repro.gym_env import ChannelEnv
 from mhd_repro.design.networks import gaussian_basis
-from mhd_repro.design.offline import uniform_log_alpha
+from mhd_repro.design.baseline_policy import uniform_log_alpha
 from mhd_repro.physics.plant import Plant, mach_number
 
 # The README's example, run as it is printed there.
 README_EXAMPLE = """
-from mhd_repro.gym_env import ChannelEnv; from mhd_repro.design.offline import uniform_log_alpha; import numpy as np
+from mhd_repro.gym_env import ChannelEnv; from mhd_repro.design.baseline_policy import uniform_log_alpha; import numpy as np
 env = ChannelEnv(plant="actual")
 obs, info = env.reset(seed=0, options={"altitude_km": 30.0, "mach": 8.0})
 action, total, done = np.log(11.0) + uniform_log_alpha(), 0.0, False   # ~11 A/m^2 in every group
@@ -145,7 +145,7 @@ def test_the_seed_decides_everything(config, flight_kind):
 def test_the_trajectory_is_the_online_flight(config):
     env = ChannelEnv(config, flight="trajectory")
     conditions = [env.reset(seed=7)[1]] + [env.reset()[1] for _ in range(59)]
-    expected = flight(config, 60, np.random.default_rng(7))   # gymnasium seeds PCG64 alike
+    expected = trajectory(config, 60, np.random.default_rng(7))   # gymnasium seeds PCG64 alike
     np.testing.assert_array_equal([c["altitude_km"] for c in conditions], expected.altitude_km)
     np.testing.assert_array_equal([c["mach"] for c in conditions], expected.mach)
     assert conditions[0]["mach"] == 7.2 and conditions[24]["mach"] == 8.8

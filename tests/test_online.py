@@ -12,7 +12,7 @@ from scipy.optimize import least_squares
 from conftest import small_config
 from mhd_repro.design.closed_loop import policy_log_alpha, rollout
 from mhd_repro.config import load_config
-from mhd_repro.online.flight import exploration_offset, flight
+from mhd_repro.online.flight import exploration_offset, trajectory
 from mhd_repro.online.levenberg_marquardt import Damping, flat_parameters, lm_fit
 from mhd_repro.online import bootstrapped, sequential, simultaneous
 from mhd_repro.online.common import make_learner, monte_carlo_samples, period_states
@@ -39,7 +39,7 @@ def test_schedule_lengths_are_the_papers():
 
 def test_flight_legs_ramp_mach_and_hold_altitude():
     config = load_config()
-    f = flight(config, 150, np.random.default_rng(0))
+    f = trajectory(config, 150, np.random.default_rng(0))
     assert f.mach[0] == 7.2 and f.mach[24] == 8.8 and f.mach[25] == 8.8 and f.mach[49] == 7.2
     legs = f.altitude_km.reshape(6, 25)
     assert np.all(legs == legs[:, :1])                         # one altitude per leg
@@ -68,7 +68,7 @@ def learner(small_offline):
 
 def test_monte_carlo_targets_are_sums_of_section_utilities(learner):
     for explored in range(4):
-        episode, _ = learner.fly(explore=explored)
+        episode, _ = learner.time_step(explore=explored)
         samples = monte_carlo_samples(episode, explored)
         assert sorted(samples) == list(range(explored, 4))     # sensors i >= explored only
         for i, s in samples.items():
@@ -89,7 +89,7 @@ def test_policy_improvement_lowers_the_actual_cost_to_go_on_its_states(learner, 
     # (measured: -0.0073 for sensor 2, -0.349 for sensor 4). Without the fit the off-line
     # Q, fitted on the nominal model, can point the wrong way: +0.033 for sensor 2 on
     # Case 2's flight.
-    samples = [monte_carlo_samples(learner.fly(explore=sensor)[0], sensor)[sensor]
+    samples = [monte_carlo_samples(learner.time_step(explore=sensor)[0], sensor)[sensor]
                for _ in range(20)]
     learner.batch_fit(sensor, samples)
     states = period_states(samples)
@@ -116,7 +116,7 @@ def test_policy_improvement_lowers_the_actual_cost_to_go_on_its_states(learner, 
 
 
 def test_a_zero_step_limit_changes_no_weight(learner):
-    states = np.stack([learner.fly()[0].states[0, 1] for _ in range(20)])
+    states = np.stack([learner.time_step()[0].states[0, 1] for _ in range(20)])
     controllers = _weights(learner.controllers)
     learner.step_limit = 0.0
     result = learner.improve(1, states)
@@ -125,16 +125,18 @@ def test_a_zero_step_limit_changes_no_weight(learner):
 
 
 def test_bootstrapped_target_is_equation_18(learner):
-    episode, _ = learner.fly(explore=2)
+    episode, _ = learner.time_step(explore=2)
     w1, z1, u1, w2 = (episode.states[0, 1], episode.log_alpha[0, 1],
                       float(episode.utility[0, 1]), episode.states[0, 2])
-    (sample,) = bootstrapped.bootstrapped_targets(learner, 1, [(w1, z1, u1, w2)])
+    (sample,) = bootstrapped.bootstrapped_targets(
+        learner, 1, [bootstrapped.Transition(w1, z1, u1, w2)])
     z2 = policy_log_alpha(learner.controllers[2], w2[None])
     with torch.no_grad():
         q2 = learner.q_networks[2](torch.as_tensor(w2[None]), torch.as_tensor(z2)).item()
     assert sample.target == pytest.approx(u1 + q2, rel=1e-12)
     np.testing.assert_array_equal(sample.state, w1)
-    (choked,) = bootstrapped.bootstrapped_targets(learner, 1, [(w1, z1, 7.0, None)])
+    (choked,) = bootstrapped.bootstrapped_targets(
+        learner, 1, [bootstrapped.Transition(w1, z1, 7.0, None)])
     assert choked.target == 7.0                                # no downstream state: U_i alone
 
 
@@ -175,7 +177,7 @@ class Recorded:
 
     def periods(self):
         """(first pass step, end step, 0-based sensors improved) per evaluation period."""
-        periods = PERIODS[self.learner.case]
+        periods = PERIODS[self.learner.name]
         ends = np.cumsum([length for length, _ in periods])
         return [(end - length, end, [s - 1 for s in sensors])
                 for end, (length, sensors) in zip(ends, periods)]
@@ -189,15 +191,15 @@ def _recorded_run(case, small_offline):
                        config.raw["online"]["cases"][case]["step_limit"])
     rec = Recorded(lrn, config)
     torch.set_num_threads(1)            # as the stage runs; tiny LM solves crawl on 2 threads
-    fly, evaluate, batch_fit = lrn.fly, lrn.evaluate, lrn.batch_fit
+    time_step, evaluate, batch_fit = lrn.time_step, lrn.evaluate, lrn.batch_fit
     improve, record_improvement = lrn.improve, lrn.record_improvement
 
     def snapshot():
         rec.snapshots.append((lrn.step, copy.deepcopy(lrn.controllers),
                               copy.deepcopy(lrn.q_networks)))
 
-    def recording_fly(explore=None):
-        episode, explored = fly(explore)
+    def recording_time_step(explore=None):
+        episode, explored = time_step(explore)
         rec.episodes.append((lrn.step - 1, episode, explored))
         return episode, explored
 
@@ -217,7 +219,8 @@ def _recorded_run(case, small_offline):
         record_improvement(details)
         snapshot()
 
-    lrn.fly, lrn.evaluate, lrn.batch_fit = recording_fly, recording_evaluate, recording_batch_fit
+    lrn.time_step, lrn.evaluate = recording_time_step, recording_evaluate
+    lrn.batch_fit = recording_batch_fit
     lrn.improve, lrn.record_improvement = recording_improve, recording_record_improvement
     snapshot()
     module.learn(lrn)

@@ -23,7 +23,8 @@ from mhd_repro.baselines import redesign, spsa
 from mhd_repro.online.levenberg_marquardt import functional, jacobian
 from mhd_repro.design.networks import QNetwork
 from mhd_repro.online import simultaneous
-from mhd_repro.online.common import Learner, case_rng, finish, make_learner
+from mhd_repro.online.common import Learner, case_rng, make_learner
+from mhd_repro.online.results import finish
 
 import tiny_chain
 
@@ -237,7 +238,7 @@ def recorded(tmp_path_factory):
             controllers, values, predictors = offline.load_design(config, out / "design.pt")
             for method in ("model_based", "spsa"):
                 learner = Learner(config, method, copy.deepcopy(controllers), [], math.inf,
-                                  case_rng(config, "simultaneous"), 8)
+                                  case_rng(config, "simultaneous"), 8).start()
                 if method == "model_based":
                     redesign.learn(learner, copy.deepcopy(values), copy.deepcopy(predictors))
                 else:

@@ -59,7 +59,7 @@ def nominal_transitions(config, controllers, rng: np.random.Generator, n: int
                         ) -> dict[int, Transitions]:
     """n transitions per section on the nominal plant: inlets over the envelope flown by
     the controllers with alpha x exp(perturbation N(0, 1)), as the off-line design samples."""
-    sigma = config.raw["offline"]["perturbation"]
+    sigma = config.offline.perturbation
     plant = Plant(config, "nominal")
     inlet = plant.inlet(*config.envelope.sample(rng, n))
     shape = (n, len(controllers), controllers[0].basis.shape[1])
@@ -136,24 +136,23 @@ def refit_value(value: ValueNetwork, w: np.ndarray, cost: np.ndarray, iterations
 
 def redesign(learner: Learner, predictors, values, actual, nominal, rng) -> list[dict]:
     """Refit the predictors, then the DP design backwards on them (module docstring)."""
-    s = learner.config.raw["baselines"]["redesign"]
+    s = learner.config.baselines.redesign
     config, controllers = learner.config, learner.controllers
     errors = [refit_predictor(predictors[i], stack(actual[i]),
                               None if nominal is None else nominal[i],
-                              s["nominal_weight"], s["fit_iterations"])
+                              s.nominal_weight, s.fit_iterations)
               for i in range(learner.sections)]
-    inlet = learner.plant.inlet(*config.envelope.sample(rng, s["states"]))
-    states = predicted_states(predictors, controllers, inlet,
-                              config.raw["offline"]["perturbation"], rng)
+    inlet = learner.plant.inlet(*config.envelope.sample(rng, s.states))
+    states = predicted_states(predictors, controllers, inlet, config.offline.perturbation, rng)
     for i in reversed(range(learner.sections)):
         value_next = values[i + 1] if i + 1 < learner.sections else (
             lambda w: exit_cost_torch(config, w))
         centre = policy_log_alpha(controllers[i], states[i])
         design_controller(controllers[i], predictors[i], value_next, states[i], centre,
-                          s["trust_radius"], s["design_iterations"])
+                          s.trust_radius, s.design_iterations)
         if i > 0:
             cost = predicted_cost_to_go(config, predictors, controllers, states[i], i)
-            refit_value(values[i], states[i], cost, s["fit_iterations"])
+            refit_value(values[i], states[i], cost, s.fit_iterations)
     return [{"sensor": i + 1, "predictor_rms": errors[i], "transitions": len(actual[i])}
             for i in range(learner.sections)]
 
@@ -162,17 +161,17 @@ def learn(learner: Learner, values: list[ValueNetwork], predictors: list[Section
           ) -> None:
     """Fly and redesign; ``values`` and ``predictors`` (the off-line design's V* and
     section models) are refitted in place."""
-    s = learner.config.raw["baselines"]["redesign"]
+    s = learner.config.baselines.redesign
     rng = np.random.default_rng([learner.config.seed, 1])
     nominal = None
-    if s["nominal_weight"] > 0:
+    if s.nominal_weight > 0:
         nominal = nominal_transitions(learner.config, learner.controllers, rng,
-                                      s["nominal_samples"])
+                                      s.nominal_samples)
     actual: dict[int, list[Transitions]] = {i: [] for i in range(learner.sections)}
-    period = learner.steps // s["periods"]
-    for _ in range(s["periods"]):
+    period = learner.steps // s.periods
+    for _ in range(s.periods):
         for _ in range(period):
-            episode, _ = learner.fly()
+            episode, _ = learner.time_step()
             for i, sample in observed(learner.plant, episode).items():
                 actual[i].append(sample)
         learner.record_improvement(redesign(learner, predictors, values, actual, nominal, rng))

@@ -38,8 +38,9 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..online.levenberg_marquardt import flat_parameters, set_flat_parameters
+from ..config import Spsa
 from ..online.common import Learner
+from ..online.levenberg_marquardt import flat_parameters, set_flat_parameters
 
 
 def controller_nets(learner: Learner) -> torch.nn.ModuleList:
@@ -56,13 +57,13 @@ def set_weights(learner: Learner, theta: np.ndarray) -> None:
     set_flat_parameters(controller_nets(learner), torch.as_tensor(theta))
 
 
-def fly(learner: Learner, theta: np.ndarray, flown: np.ndarray) -> float:
+def pass_cost(learner: Learner, theta: np.ndarray, flown: np.ndarray) -> float:
     """One pass of the flight with weights ``flown``, no exploration; the verification
     due at this step sees the weights in force, ``theta``. Returns the pass cost J."""
     set_weights(learner, theta)
     learner.verify_if_due()
     set_weights(learner, flown)
-    episode, _ = learner.fly(exploring=False)
+    episode, _ = learner.time_step(exploring=False)
     return float(episode.cost[0])
 
 
@@ -71,13 +72,14 @@ SIGNS = np.array([1.0, -1.0, -1.0, 1.0])
 the pass cost linear in the step (the flight's Mach ramp) cancels."""
 
 
-def search(theta: np.ndarray, passes: int, leg: int, evaluate: Callable, settings: dict,
+def search(theta: np.ndarray, passes: int, leg: int, evaluate: Callable, gains: Spsa,
            rng: np.random.Generator) -> np.ndarray:
     """SPSA over ``passes`` evaluations in legs of ``leg``; returns the final weights.
 
     ``evaluate(in_force, flown)`` flies the next pass with weights ``flown`` while
     ``in_force`` are the weights the search holds, and returns its cost. Quartets never
     straddle a leg (a new altitude); a leg's leftover passes fly the weights in force.
+    ``gains``: Spall's a, c, alpha, gamma and stability (module docstring).
     """
     k, done = 0, 0
     while done < passes:
@@ -87,8 +89,8 @@ def search(theta: np.ndarray, passes: int, leg: int, evaluate: Callable, setting
                 evaluate(theta, theta)
             done += room
             continue
-        a_k = settings["a"] / (k + 1 + settings["stability"]) ** settings["alpha"]
-        c_k = settings["c"] / (k + 1) ** settings["gamma"]
+        a_k = gains.a / (k + 1 + gains.stability) ** gains.alpha
+        c_k = gains.c / (k + 1) ** gains.gamma
         delta = rng.choice([-1.0, 1.0], size=theta.shape)
         costs = np.array([evaluate(theta, theta + sign * c_k * delta) for sign in SIGNS])
         # SIGNS @ costs: two differences J(+) - J(-), each ~ 2 c_k (grad . delta)
@@ -99,7 +101,8 @@ def search(theta: np.ndarray, passes: int, leg: int, evaluate: Callable, setting
 
 
 def learn(learner: Learner) -> None:
-    theta = search(weights(learner), learner.steps, learner.settings["leg_steps"],
-                   lambda in_force, flown: fly(learner, in_force, flown),
-                   learner.config.raw["baselines"]["spsa"], learner.rng)
+    """SPSA over the learner's passes, legs of the flight's ``online.leg_steps``."""
+    theta = search(weights(learner), learner.steps, learner.config.online.leg_steps,
+                   lambda in_force, flown: pass_cost(learner, in_force, flown),
+                   learner.config.baselines.spsa, learner.rng)
     set_weights(learner, theta)

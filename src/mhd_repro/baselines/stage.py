@@ -20,16 +20,16 @@ import torch
 from .. import outputs
 from ..config import PLANT_SECTIONS, load_config
 from ..design.offline import load_design
-from ..online.common import Learner, case_rng, finish
-from ..online.stage import OUTPUTS as ONLINE_OUTPUTS
-from ..online.stage import add_optimum, save
+from ..online.common import Learner, case_rng
+from ..online.results import OUTPUTS as RUN_OUTPUTS
+from ..online.results import add_optimum, finish, save
 from . import redesign, spsa
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "offline", "online",
                    "verification", "baselines")
 """The config sections this stage reads; its rule tracks exactly these as params."""
 
-OUTPUTS = {name: file for name, file in ONLINE_OUTPUTS.items() if name != "verification"}
+OUTPUTS = {name: file for name, file in RUN_OUTPUTS.items() if name != "verification"}
 """A baseline's outputs: an on-line run's but the verification of Q networks it has not."""
 
 METHODS = {"model_based": redesign, "spsa": spsa}
@@ -49,12 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     config = load_config(args.config, args.overrides)
-    if "baselines" not in config.raw:
+    if config.baselines is None:
         raise ValueError(f"{args.config or 'the config'} has no 'baselines' section")
     torch.set_num_threads(1)
     controllers, values, predictors = load_design(config, args.design)
     learner = Learner(config, args.method, copy.deepcopy(controllers), [], math.inf,
-                      case_rng(config, FLIGHT_OF), config.raw["baselines"]["passes"])
+                      case_rng(config, FLIGHT_OF), config.baselines.passes).start()
     if args.method == "model_based":
         redesign.learn(learner, values, predictors)   # the design's models start the refits
     else:

@@ -28,61 +28,119 @@ taken after its downstream policies were frozen.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
-from ..design.closed_loop import policy_log_alpha
+from ..config import Config
+from ..design.closed_loop import Rollout, policy_log_alpha
 from ..design.networks import tensor as t
 from .common import Learner, Sample, monte_carlo_samples, period_states
 
 
-def steps(config) -> int:
-    return int(sum(sum(p) for p in config.raw["online"]["cases"]["bootstrapped"]["schedule"]))
+@dataclass(frozen=True)
+class Transition:
+    """T(i) of Eq. 16: one pass through section i, stored while sensor i+1 is learned."""
+
+    state: np.ndarray
+    """(4,) w_i."""
+    log_alpha: np.ndarray
+    """(N,) log alpha_i applied."""
+    utility: float
+    """U_i, the section's utility (Eq. 3)."""
+    next_state: np.ndarray | None
+    """(4,) w_{i+1}; None where the pass choked in section i."""
 
 
-def bootstrapped_targets(learner: Learner, sensor: int, tuples: list[tuple]) -> list[Sample]:
-    """Eq. 18: U_i + Q(i+1)(w_{i+1}, policy_{i+1}(w_{i+1})) for the stored tuples of sensor i
-    (U_i alone where the pass choked in section i and has no w_{i+1})."""
+def transition(episode: Rollout, section: int) -> Transition:
+    """T(section) of a one-pass episode (Eq. 16)."""
+    w_next = episode.states[0, section + 1]
+    return Transition(episode.states[0, section], episode.log_alpha[0, section],
+                      float(episode.utility[0, section]),
+                      w_next if np.all(np.isfinite(w_next)) else None)
+
+
+def steps(config: Config) -> int:
+    """Time steps of the run: every period of the schedule end to end."""
+    return int(sum(sum(p) for p in config.online.cases.bootstrapped.schedule))
+
+
+def bootstrapped_targets(learner: Learner, sensor: int, stored: list[Transition]
+                         ) -> list[Sample]:
+    """Eq. 18: U_i + Q(i+1)(w_{i+1}, policy_{i+1}(w_{i+1})) for the stored transitions of
+    sensor i (U_i alone where the pass choked in section i and has no w_{i+1}); none for
+    the last sensor, which has no downstream network."""
     downstream = sensor + 1
-    q_next = np.zeros(len(tuples))
-    flown = [k for k, tp in enumerate(tuples) if tp[3] is not None]
+    if downstream == learner.sections:
+        return []
+    q_next = np.zeros(len(stored))
+    flown = [k for k, tr in enumerate(stored) if tr.next_state is not None]
     if flown:
-        w_next = np.stack([tuples[k][3] for k in flown])
+        w_next = np.stack([stored[k].next_state for k in flown])
         z_next = policy_log_alpha(learner.controllers[downstream], w_next)
         with torch.no_grad():
             q_next[flown] = learner.q_networks[downstream](t(w_next), t(z_next)).numpy()
-    return [Sample(w, z, float(u + q)) for (w, z, u, _), q in zip(tuples, q_next)]
+    return [Sample(tr.state, tr.log_alpha, float(tr.utility + q))
+            for tr, q in zip(stored, q_next)]
+
+
+@dataclass
+class Period:
+    """One evaluation period's targets for the sensors being evaluated: its Monte Carlo
+    samples, each sensor's whole history (a frozen sensor is evaluated on its history)
+    and the learned sensor's bootstrapped targets."""
+
+    learned: int
+    """The sensor being learned (0-based); sensors downstream of it are frozen."""
+    boot: list[Sample]
+    """The learned sensor's bootstrapped targets for this period (Eq. 18)."""
+    history: dict[int, list[Sample]]
+    """Sensor -> all its samples so far, this period's included (shared across periods)."""
+    samples: dict[int, list[Sample]]
+    """Sensor (>= learned) -> its Monte Carlo samples of this period."""
+
+
+def evaluate_pass(learner: Learner, period: Period, episode: Rollout) -> None:
+    """Eq. 10 at the sensors at and downstream of the learned one: each adds its Monte
+    Carlo sample and takes one LM step, the learned sensor on its window with the
+    bootstrapped targets (Eq. 17), a frozen one on its own history."""
+    frozen_window = learner.config.online.cases.bootstrapped.frozen_window
+    for i, sample in monte_carlo_samples(episode, period.learned).items():
+        period.samples[i].append(sample)
+        period.history[i].append(sample)
+        if i == period.learned:
+            learner.evaluate(i, period.samples[i][-learner.config.online.window:] + period.boot)
+        else:
+            learner.evaluate(i, period.history[i][-frozen_window:])
+
+
+def batch_fits(learner: Learner, period: Period) -> None:
+    """The end of a period's batch LM fits: the learned sensor on the period's samples
+    and bootstrapped targets, each frozen one on its own history."""
+    frozen_window = learner.config.online.cases.bootstrapped.frozen_window
+    learned = period.samples[period.learned] + period.boot
+    if learned:
+        learner.batch_fit(period.learned, learned)
+    for i in range(period.learned + 1, learner.sections):
+        if period.history[i]:
+            learner.batch_fit(i, period.history[i][-frozen_window:])
 
 
 def learn(learner: Learner) -> None:
-    case = learner.config.raw["online"]["cases"]["bootstrapped"]
-    schedule, frozen_window = case["schedule"], case["frozen_window"]
-    window = learner.settings["window"]
-    tuples: dict[int, list[tuple]] = {i: [] for i in range(learner.sections)}
+    """Case 3 on ``learner`` (the module docstring's loop)."""
+    schedule = learner.config.online.cases.bootstrapped.schedule
+    stored: dict[int, list[Transition]] = {i: [] for i in range(learner.sections)}
     history: dict[int, list[Sample]] = {i: [] for i in range(learner.sections)}
-    for k, sensor in enumerate(reversed(range(learner.sections))):
-        for length in schedule[k]:
-            boot = (bootstrapped_targets(learner, sensor, tuples[sensor])
-                    if sensor + 1 < learner.sections else [])
-            period = {i: [] for i in range(sensor, learner.sections)}
+    for sensor, periods in zip(reversed(range(learner.sections)), schedule, strict=True):
+        for length in periods:
+            period = Period(sensor, bootstrapped_targets(learner, sensor, stored[sensor]),
+                            history, {i: [] for i in range(sensor, learner.sections)})
             for _ in range(length):
-                episode, _ = learner.fly(explore=sensor)
-                for i, sample in monte_carlo_samples(episode, sensor).items():
-                    period[i].append(sample)
-                    history[i].append(sample)
-                    if i == sensor:
-                        learner.evaluate(i, period[i][-window:] + boot)
-                    else:
-                        learner.evaluate(i, history[i][-frozen_window:])
-                if sensor > 0:                                              # Eq. 16
-                    w_next = episode.states[0, sensor]
-                    tuples[sensor - 1].append((
-                        episode.states[0, sensor - 1], episode.log_alpha[0, sensor - 1],
-                        float(episode.utility[0, sensor - 1]),
-                        w_next if np.all(np.isfinite(w_next)) else None))
-            if period[sensor] or boot:
-                learner.batch_fit(sensor, period[sensor] + boot)
-            for i in range(sensor + 1, learner.sections):
-                if history[i]:
-                    learner.batch_fit(i, history[i][-frozen_window:])
-            learner.record_improvement([learner.improve(sensor, period_states(period[sensor]))])
+                episode, _ = learner.time_step(explore=sensor)                # Eqs. 8-9
+                evaluate_pass(learner, period, episode)                       # Eq. 10
+                if sensor > 0:
+                    stored[sensor - 1].append(transition(episode, sensor - 1))   # Eq. 16
+            batch_fits(learner, period)
+            learner.record_improvement(                                      # Eqs. 11-12
+                [learner.improve(sensor, period_states(period.samples[sensor]))])

@@ -2,13 +2,14 @@
 Monte Carlo targets (Eq. 10), semi-batch LM policy evaluation, steepest-descent policy
 improvement (Eqs. 11-12) and the verification of Eq. 19 every 30 time steps.
 
-Everything runs on the actual plant; the networks start from the off-line design.
+Everything runs on the actual plant; the networks start from the off-line design. A run:
+:func:`make_learner` (or a baseline's :class:`Learner` and :meth:`Learner.start`), the
+case's ``learn``, then ``results.finish`` for its metrics.
 """
 
 from __future__ import annotations
 
 import copy
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,14 +20,14 @@ import torch
 from ..design.closed_loop import Rollout, rollout
 from ..design.closed_loop import exit_mach as rollout_exit_mach
 from ..config import Config
-from .flight import exploration_offset, flight
+from .flight import Trajectory, exploration_offset, trajectory
 from .levenberg_marquardt import (Damping, flat_parameters, functional, jacobian, lm_fit,
                                    lm_step, set_flat_parameters)
 from ..design.networks import Controller, QNetwork, tensor as t
 from ..design.offline import load_design
 from ..physics.plant import Plant
 from ..portable import sqrt
-from ..progress import Progress
+from ..progress import Progress, log
 from ..design.qinit import load_q_networks
 
 
@@ -55,35 +56,66 @@ def monte_carlo_samples(episode: Rollout, explored: int) -> dict[int, Sample]:
 
 @dataclass
 class Learner:
-    """The on-line learner's state: networks, LM damping, flight, clocks and logs."""
+    """The on-line learner's state: networks, LM damping, flight, clocks and logs.
+
+    Constructing one draws the flight (the rng's first draw); :meth:`start` then checks
+    the controllers as given (the run's "before"), and each :meth:`time_step` flies one
+    pass. A baseline's learner has no Q networks and an infinite step limit.
+    """
 
     config: Config
-    case: str
+    """The experiment config; its ``online`` section sets the windows, fits and steps."""
+    name: str
+    """The run's name: a case key (``simultaneous``, ...) or a baseline method
+    (``model_based``, ``spsa``); the metrics' "case" and the log lines' prefix."""
     controllers: list[Controller]
+    """The four controllers in force, updated in place."""
     q_networks: list[QNetwork]
+    """The four Q networks, evaluated in place (none for a baseline)."""
     step_limit: float
+    """Largest RMS change of log alpha one improvement may make."""
     rng: np.random.Generator
+    """The run's random stream (:func:`case_rng`): the flight, then the exploration."""
     steps: int
+    """Time steps (passes) of the run."""
     plant: Plant = field(init=False)
+    """The actual plant every pass flies."""
     damping: list[Damping] = field(init=False)
+    """The LM damping of each Q network, carried from step to step."""
+    trajectory: Trajectory = field(init=False)
+    """The inlet condition of every time step (drawn on construction)."""
+    progress: Progress = field(init=False)
+    """The stderr progress line, one count per time step."""
+    initial: dict | None = field(default=None, init=False)
+    """The check of :meth:`check_points` before any pass (set by :meth:`start`)."""
     step: int = 0
+    """Time steps flown so far (the next one's index)."""
     verified_at: int = -1
     """The step of the last verification (a step is verified once)."""
     flight_log: list[dict] = field(default_factory=list)
+    """Per time step: step, altitude, Mach, explored section (1-based, 0: none), exit
+    Mach, choked, pass cost."""
     verification: list[dict] = field(default_factory=list)
+    """Per verification and sensor: actual and network average Q (Eq. 19), points."""
     improvements: list[dict] = field(default_factory=list)
+    """Per improvement: its details and the 9-point check after it."""
     curve: list[dict] = field(default_factory=list)
     """At each verification: step, 9-point mean cost, exit Mach at the report point."""
     started: float = field(default_factory=time.time)
+    """Wall clock at construction, s (for the closing log line only)."""
 
     def __post_init__(self):
         self.plant = Plant(self.config, "actual")
-        floor = self.config.raw["online"]["damping_floor"]
+        floor = self.config.online.damping_floor
         self.damping = [Damping(mu=1.0, floor=floor) for _ in self.q_networks]
-        self.trajectory = flight(self.config, self.steps, self.rng)
-        self.settings = self.config.raw["online"]
+        self.trajectory = trajectory(self.config, self.steps, self.rng)
+        self.progress = Progress(range(self.steps), self.steps, f"[{self.name}] step", every=2.0)
+
+    def start(self) -> Learner:
+        """Check the controllers as given on the 9 points (the run's "before"); draws
+        nothing from the rng. Returns the learner."""
         self.initial = self.check_points()
-        self.progress = Progress(range(self.steps), self.steps, f"[{self.case}] step", every=2.0)
+        return self
 
     @property
     def sections(self) -> int:
@@ -92,13 +124,16 @@ class Learner:
     # -- one time step T_k: one pass through the channel -------------------------------
     def verify_if_due(self) -> None:
         """Verify the controllers in force if this step starts a verification period (once)."""
-        if self.step % self.settings["verify_every"] == 0 and self.verified_at != self.step:
+        if self.step % self.config.online.verify_every == 0 and self.verified_at != self.step:
             self.verify()
 
-    def fly(self, explore: int | None = None, exploring: bool = True) -> tuple[Rollout, int]:
-        """One episode at this step's flight condition, one section exploring (Eqs. 8-9);
-        ``exploring=False`` flies the controllers as they are, drawing nothing from the rng
-        (the flight log's explored section is then 0)."""
+    def time_step(self, explore: int | None = None, exploring: bool = True
+                  ) -> tuple[Rollout, int]:
+        """Time step T_k: the verification if due, then one pass at this step's flight
+        condition, one section exploring (Eqs. 8-9): ``explore`` (0-based), or one drawn
+        uniformly. ``exploring=False`` flies the controllers as they are, drawing nothing
+        from the rng (the flight log's explored section is then 0).
+        Returns (the pass, the explored section, -1 if none)."""
         self.verify_if_due()
         explored, offset = -1, None
         if exploring:
@@ -135,7 +170,7 @@ class Learner:
     def batch_fit(self, sensor: int, samples: list[Sample]) -> None:
         """The short batch LM fit at the end of an evaluation period."""
         f, jac, theta, x, y = self._lm_problem(sensor, samples)
-        theta = lm_fit(f, theta, x, y, self.damping[sensor], self.settings["batch_iterations"],
+        theta = lm_fit(f, theta, x, y, self.damping[sensor], self.config.online.batch_iterations,
                        jac_fn=jac)
         set_flat_parameters(self.q_networks[sensor].net, theta)
 
@@ -143,7 +178,7 @@ class Learner:
     def improve(self, sensor: int, states: np.ndarray) -> dict:
         """Lower the mean Q network output over ``states`` by steepest descent on the
         controller's weights, with an adaptive step and the RMS log-alpha step limit."""
-        imp = self.settings["improvement"]
+        imp = self.config.online.improvement
         controller, q = self.controllers[sensor], self.q_networks[sensor]
         w = t(states)
         x = controller.inputs(w).detach()
@@ -158,12 +193,12 @@ class Learner:
         z0 = f(theta, x).reshape(-1, n).detach()
         with torch.no_grad():
             q_start = float(mean_q(theta)[0])
-        rate, accepted = imp["initial_step"], 0
+        rate, accepted = imp.initial_step, 0
         theta = theta.requires_grad_(True)
         value, _ = mean_q(theta)
         grad, = torch.autograd.grad(value, theta)
         value = float(value.detach())
-        for _ in range(imp["candidates"]):
+        for _ in range(imp.candidates):
             with torch.no_grad():
                 candidate = theta - rate * grad
                 q_new, z_new = mean_q(candidate)
@@ -173,10 +208,10 @@ class Learner:
                 value, _ = mean_q(theta)
                 grad, = torch.autograd.grad(value, theta)
                 value = float(value.detach())
-                rate *= imp["grow"]
+                rate *= imp.grow
                 accepted += 1
             else:
-                rate *= imp["shrink"]
+                rate *= imp.shrink
         set_flat_parameters(controller.net, theta.detach())
         with torch.no_grad():
             rms = float(sqrt(((mean_q(theta)[1] - z0) ** 2).mean()))
@@ -218,52 +253,24 @@ class Learner:
                                   "report_exit_mach": check["report_exit_mach"],
                                   "exit_mach": check["exit_mach"].tolist(),
                                   "mean_cost": check["mean_cost"]})
-        print(f"[{self.case}] step {self.step}: improved sensor(s) "
-              f"{','.join(str(d['sensor']) for d in details)}; exit Mach at report point "
-              f"{check['report_exit_mach']:.3f}, 9-point mean cost {check['mean_cost']:.3f}",
-              file=sys.stderr, flush=True)
-
+        log(f"[{self.name}] step {self.step}: improved sensor(s) "
+            f"{','.join(str(d['sensor']) for d in details)}; exit Mach at report point "
+            f"{check['report_exit_mach']:.3f}, 9-point mean cost {check['mean_cost']:.3f}")
 
 
 def make_learner(config: Config, case: str, design: Path, q_networks: Path, steps: int,
                  step_limit: float) -> Learner:
-    """A learner starting from the off-line networks; its rng is seeded by config and case."""
+    """A started learner (:meth:`Learner.start`) from the off-line networks; its rng is
+    seeded by config and case."""
     controllers, _, _ = load_design(config, design)
     qs = load_q_networks(q_networks)
     return Learner(config, case, copy.deepcopy(controllers), copy.deepcopy(qs), step_limit,
-                   case_rng(config, case), steps)
+                   case_rng(config, case), steps).start()
 
 
 def case_rng(config: Config, case: str) -> np.random.Generator:
     """A case's random stream, seeded by config and case; the flight is its first draw."""
     return np.random.default_rng([config.seed, sum(map(ord, case))])
-
-
-def finish(learner: Learner) -> dict:
-    """Close the run: final verification and the metrics of spec section 6."""
-    learner.verify()
-    final = learner.check_points()
-    alt, mach = learner.config.verification.points()
-    k = learner.config.verification.report_index()
-    profiles = {name: learner.plant.profile(alt[k], mach[k], check["rollout"].currents[k])
-                for name, check in (("before", learner.initial), ("after", final))}
-    return {
-        "case": learner.case, "steps": learner.step, "step_limit": learner.step_limit,
-        "seed": learner.config.seed,
-        "verification_points": {"altitude_km": alt.tolist(), "mach": mach.tolist()},
-        "before": {"report_exit_mach": learner.initial["report_exit_mach"],
-                   "exit_mach": learner.initial["exit_mach"].tolist(),
-                   "cost": learner.initial["cost"].tolist(),
-                   "mean_cost": learner.initial["mean_cost"]},
-        "after": {"report_exit_mach": final["report_exit_mach"],
-                  "exit_mach": final["exit_mach"].tolist(), "cost": final["cost"].tolist(),
-                  "mean_cost": final["mean_cost"]},
-        "report_point": {"altitude_km": float(alt[k]), "mach": float(mach[k]),
-                         "profiles": profiles},
-        "improvements": learner.improvements,
-        "curve": learner.curve,
-        "choked_episodes": int(sum(r["choked"] for r in learner.flight_log)),
-    }
 
 
 def period_states(samples: list[Sample]) -> np.ndarray:

@@ -11,8 +11,8 @@ from ..design.closed_loop import explore
 
 
 @dataclass(frozen=True)
-class Flight:
-    """Inlet conditions per time step T_k: one pass of the channel each."""
+class Trajectory:
+    """The flight's inlet conditions per time step T_k: one pass of the channel each."""
 
     altitude_km: np.ndarray
     """(steps,) altitude of each step, km (one draw per leg)."""
@@ -20,19 +20,20 @@ class Flight:
     """(steps,) flight Mach number of each step."""
 
 
-def flight(config: Config, steps: int, rng: np.random.Generator) -> Flight:
-    """Legs of ``leg_steps`` steps: Mach 7.2 -> 8.8 on odd legs, 8.8 -> 7.2 on even legs.
+def trajectory(config: Config, steps: int, rng: np.random.Generator) -> Trajectory:
+    """The first ``steps`` time steps of the flight, in legs of ``online.leg_steps`` steps:
+    Mach 7.2 -> 8.8 on odd legs, 8.8 -> 7.2 on even legs.
 
-    Each leg's altitude is drawn uniformly from the envelope by ``rng``.
+    Each leg's altitude is drawn uniformly from the envelope by ``rng`` (one draw of all
+    the legs' altitudes, nothing else).
     """
-    online = config.raw["online"]
-    leg = online["leg_steps"]
+    leg = config.online.leg_steps
     lo, hi = config.envelope.mach
     legs = -(-steps // leg)
     altitude = np.repeat(rng.uniform(*config.envelope.altitude_km, legs), leg)
     ramp = np.linspace(lo, hi, leg)
     mach = np.concatenate([ramp if k % 2 == 0 else ramp[::-1] for k in range(legs)])
-    return Flight(altitude[:steps], mach[:steps])
+    return Trajectory(altitude[:steps], mach[:steps])
 
 
 def exploration_offset(rng: np.random.Generator, sections: int, basis: int, eps: float,

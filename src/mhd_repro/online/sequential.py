@@ -14,23 +14,24 @@ first, then 3, 2, 1; the other networks stay frozen.
 
 from __future__ import annotations
 
+from ..config import Config
 from .common import Learner, monte_carlo_samples, period_states
 
 
-def steps(config) -> int:
-    case = config.raw["online"]["cases"]["sequential"]
-    return case["evaluation_steps"] * case["improvements_per_sensor"] * (
-        config.channel.sensors - 1)
+def steps(config: Config) -> int:
+    """Time steps of the run: every sensor's evaluation periods end to end."""
+    case = config.online.cases.sequential
+    return case.evaluation_steps * case.improvements_per_sensor * (config.channel.sensors - 1)
 
 
 def learn(learner: Learner) -> None:
-    case = learner.config.raw["online"]["cases"]["sequential"]
-    window = learner.settings["window"]
+    case = learner.config.online.cases.sequential
+    window = learner.config.online.window
     for sensor in reversed(range(learner.sections)):
-        for _ in range(case["improvements_per_sensor"]):
+        for _ in range(case.improvements_per_sensor):
             period = []
-            for _ in range(case["evaluation_steps"]):
-                episode, _ = learner.fly(explore=sensor)
+            for _ in range(case.evaluation_steps):
+                episode, _ = learner.time_step(explore=sensor)
                 sample = monte_carlo_samples(episode, sensor).get(sensor)
                 if sample is not None:
                     period.append(sample)

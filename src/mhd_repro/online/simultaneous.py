@@ -12,21 +12,23 @@
 
 from __future__ import annotations
 
+from ..config import Config
 from .common import Learner, monte_carlo_samples, period_states
 
 
-def steps(config) -> int:
-    case = config.raw["online"]["cases"]["simultaneous"]
-    return case["evaluation_steps"] * case["improvements"]
+def steps(config: Config) -> int:
+    """Time steps of the run: its evaluation periods end to end."""
+    case = config.online.cases.simultaneous
+    return case.evaluation_steps * case.improvements
 
 
 def learn(learner: Learner) -> None:
-    case = learner.config.raw["online"]["cases"]["simultaneous"]
-    window = learner.settings["window"]
-    for _ in range(case["improvements"]):
+    case = learner.config.online.cases.simultaneous
+    window = learner.config.online.window
+    for _ in range(case.improvements):
         period = {i: [] for i in range(learner.sections)}
-        for _ in range(case["evaluation_steps"]):
-            episode, explored = learner.fly()
+        for _ in range(case.evaluation_steps):
+            episode, explored = learner.time_step()
             for sensor, sample in monte_carlo_samples(episode, explored).items():
                 period[sensor].append(sample)
                 learner.evaluate(sensor, period[sensor][-window:])

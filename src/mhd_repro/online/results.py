@@ -1,0 +1,80 @@
+"""A run's results, shared by the on-line cases and the baselines: its metrics (spec
+section 6), the optimum it is scored against and the files it writes.
+
+Kept apart from ``online/stage.py``, which imports the three case algorithms, so that the
+baselines' stage (which flies none of them) depends on no case module.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from ..cases import gap_closed
+from ..design.optimum import load_optimum
+from ..physics.plant import Plant
+from .common import Learner
+
+OUTPUTS = {"metrics": "metrics.json", "verification": "verification.csv",
+           "flight_log": "flight_log.csv", "networks": "networks.pt"}
+"""A run's outputs: name -> file name under --out-dir (a baseline writes no verification)."""
+
+
+def finish(learner: Learner) -> dict:
+    """Close the run: final verification and the metrics of spec section 6 (the before
+    values are the learner's :meth:`~Learner.start` check)."""
+    initial = learner.initial
+    if initial is None:
+        raise RuntimeError(f"[{learner.name}] the learner was never started (Learner.start)")
+    learner.verify()
+    final = learner.check_points()
+    alt, mach = learner.config.verification.points()
+    k = learner.config.verification.report_index()
+    profiles = {name: learner.plant.profile(alt[k], mach[k], check["rollout"].currents[k])
+                for name, check in (("before", initial), ("after", final))}
+    return {
+        "case": learner.name, "steps": learner.step, "step_limit": learner.step_limit,
+        "seed": learner.config.seed,
+        "verification_points": {"altitude_km": alt.tolist(), "mach": mach.tolist()},
+        "before": {"report_exit_mach": initial["report_exit_mach"],
+                   "exit_mach": initial["exit_mach"].tolist(),
+                   "cost": initial["cost"].tolist(),
+                   "mean_cost": initial["mean_cost"]},
+        "after": {"report_exit_mach": final["report_exit_mach"],
+                  "exit_mach": final["exit_mach"].tolist(), "cost": final["cost"].tolist(),
+                  "mean_cost": final["mean_cost"]},
+        "report_point": {"altitude_km": float(alt[k]), "mach": float(mach[k]),
+                         "profiles": profiles},
+        "improvements": learner.improvements,
+        "curve": learner.curve,
+        "choked_episodes": int(sum(r["choked"] for r in learner.flight_log)),
+    }
+
+
+def add_optimum(metrics: dict, plant: Plant, optimum_dir: Path) -> None:
+    """The true optimum's profile at the report point, its 9-point cost and the share of
+    the gap to it the run closed (:func:`mhd_repro.cases.gap_closed`), into a run's
+    metrics."""
+    optimum = load_optimum(optimum_dir)
+    rp = metrics["report_point"]
+    currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
+    rp["profiles"]["optimum"] = plant.profile(rp["altitude_km"], rp["mach"], currents)
+    mean = optimum.metrics["plants"]["actual"]["mean_cost"]
+    metrics["optimum"] = {"mean_cost": mean,
+                          "report_exit_mach": rp["profiles"]["optimum"]["exit_mach"]}
+    metrics["gap_closed"] = gap_closed(metrics["before"]["mean_cost"],
+                                       metrics["after"]["mean_cost"], mean)
+
+
+def save(paths: dict[str, Path], learner: Learner, metrics: dict) -> None:
+    """A run's outputs (:data:`OUTPUTS`, paths from :func:`mhd_repro.outputs.paths`): the
+    verification (if it has Q networks), the flight log, the metrics and the networks."""
+    if learner.q_networks:
+        pd.DataFrame(learner.verification).to_csv(paths["verification"], index=False)
+    pd.DataFrame(learner.flight_log).to_csv(paths["flight_log"], index=False)
+    paths["metrics"].write_text(json.dumps(metrics, indent=2))
+    torch.save({"controllers": [c.state_dict() for c in learner.controllers],
+                "q_networks": [q.state_dict() for q in learner.q_networks]}, paths["networks"])
