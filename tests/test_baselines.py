@@ -24,16 +24,16 @@ from conftest import small_config
 
 from mhd_repro.analysis import baselines as compare
 from mhd_repro.baselines import redesign, spsa
-from mhd_repro.config import DEFAULT_CONFIG
+from mhd_repro.config import DEFAULT_CONFIG, Spsa
 from mhd_repro.design.offline import load_design
 from mhd_repro.online.common import Learner, case_rng
 from test_workflow import bare_clone, planned  # noqa: F401  (the module-scoped clone fixture)
 
 
 def _learner(config, controllers):
-    """A learner without Q networks flying Case 1's flight (one step: only checks)."""
+    """A started learner without Q networks flying Case 1's flight (one step: only checks)."""
     return Learner(config, "model_based", controllers, [], math.inf,
-                   case_rng(config, "simultaneous"), 1)
+                   case_rng(config, "simultaneous"), 1).start()
 
 
 # --- the model-based redesign ------------------------------------------------------------
@@ -90,7 +90,7 @@ def test_observed_transitions_are_the_passes_sections(small_offline):
     config = small_config()
     controllers, _, _ = load_design(config, design)
     learner = _learner(config, copy.deepcopy(controllers))
-    episode, _ = learner.fly()
+    episode, _ = learner.time_step()
     got = redesign.observed(learner.plant, episode)
     assert sorted(got) == [0, 1, 2, 3]
     for i, (w, z, w_next, u) in got.items():
@@ -104,7 +104,7 @@ def test_observed_transitions_are_the_passes_sections(small_offline):
 
 
 # --- SPSA ------------------------------------------------------------------------------
-SPSA = {"a": 0.1, "c": 0.05, "alpha": 0.602, "gamma": 0.101, "stability": 50}
+SPSA = Spsa(a=0.1, c=0.05, alpha=0.602, gamma=0.101, stability=50)
 
 
 def _toy(drift: float, noise: float, seed: int = 0):
@@ -187,7 +187,7 @@ def test_same_seed_same_run(method, tiny_config_file, small_offline, tmp_path):
     """Two runs of the stage on one seed: the same metrics and flight log, bit for bit;
     the flight is Case 1's; the curve verifies every 30 passes."""
     from mhd_repro.config import load_config
-    from mhd_repro.online.flight import flight
+    from mhd_repro.online.flight import trajectory
     _, design, _, _ = small_offline
     optimum_dir = DEFAULT_CONFIG.parents[1] / "results" / "offline"
     a = _run(method, tiny_config_file, design, optimum_dir, tmp_path / "a")
@@ -198,7 +198,7 @@ def test_same_seed_same_run(method, tiny_config_file, small_offline, tmp_path):
     assert [p["step"] for p in metrics["curve"]] == [0, 30, 60]
     flown = pd.read_csv(tmp_path / "a" / "flight_log.csv")
     config = load_config(tiny_config_file)
-    case1 = flight(config, 60, case_rng(config, "simultaneous"))
+    case1 = trajectory(config, 60, case_rng(config, "simultaneous"))
     np.testing.assert_array_equal(flown.altitude_km, case1.altitude_km)
     np.testing.assert_array_equal(flown.mach, case1.mach)
 
@@ -229,21 +229,37 @@ def test_gap_closed_is_read_from_the_curve_at_the_passes(tmp_path):
     run.mkdir()
     (run / "metrics.json").write_text(json.dumps(
         _metrics("spsa", 3, [0.0, -1.0, -1.5, -1.5, -1.6, -1.8], 1.52)))
-    row = compare.read_run(3, "spsa", run)
+    row = compare.read_run(3, "spsa", run, budget=750)
     assert row["gap_closed_150"] == pytest.approx(0.5)
     assert row["gap_closed_300"] == pytest.approx(0.75)
     assert row["gap_closed_750"] == pytest.approx(0.9)
     assert row["exit_mach_750"] == 1.52
     (run / "metrics.json").write_text(json.dumps(_metrics("spsa", 3, [0.0, -1.0], 1.5)))
     with pytest.raises(ValueError, match="no point at 300 passes"):
-        compare.read_run(3, "spsa", run)
+        compare.read_run(3, "spsa", run, budget=750)
+
+
+def test_the_budget_is_the_passes_the_baselines_flew(tmp_path):
+    runs = []
+    for method, seed, costs in [("simultaneous", 0, [0.0] * 6), ("sequential", 0, [0.0] * 9),
+                                ("spsa", 0, [0.0] * 6), ("model_based", 1, [0.0] * 6)]:
+        run = tmp_path / f"{method}{seed}"
+        run.mkdir()
+        (run / "metrics.json").write_text(json.dumps(_metrics(method, seed, costs, 1.5)))
+        runs.append((seed, 1.6, method, run))
+    assert compare.read_budget(runs) == 750          # Case 2's 1200 passes do not count
+    (run / "metrics.json").write_text(json.dumps(_metrics("model_based", 1, [0.0] * 5, 1.5)))
+    with pytest.raises(ValueError, match=r"same passes.*\[600, 750\]"):
+        compare.read_budget(runs)
+    with pytest.raises(ValueError, match="no baseline run"):
+        compare.read_budget(runs[:2])
 
 
 def test_summary_is_mean_and_sample_sd_over_seeds():
     runs = pd.DataFrame([{"method": "spsa", "seed": s, "gap_closed_150": g,
                           "gap_closed_300": g, "gap_closed_750": g, "exit_mach_750": 1.5}
                          for s, g in enumerate([0.2, 0.4, 0.6])])
-    row = compare.summarise(runs).set_index("metric").loc["gap_closed_150"]
+    row = compare.summarise(runs, 750).set_index("metric").loc["gap_closed_150"]
     assert (row["mean"], row.sd, row["min"], row["max"]) == pytest.approx((0.4, 0.2, 0.2, 0.6))
 
 

@@ -75,7 +75,7 @@ def test_period_tracking_reads_each_periods_first_and_last_verification(runs):
     """A period runs from an improvement's step (its first verification sees the new
     policy) to the verification before the next: errors 0.3 and 0.3 x (1 - 120/150)."""
     numbers, holds = claims.period_tracking(runs)
-    assert holds and numbers["periods closer"] == "5/5"
+    assert holds and numbers["periods closer"] == claims.Count(5, 5)
     assert numbers["error at period start"] == pytest.approx(0.3)
     assert numbers["error at period end"] == pytest.approx(0.06)
 
@@ -96,7 +96,7 @@ def test_period_tracking_fails_if_one_period_does_not_get_closer(runs, period, e
     fails it, however well the other four track."""
     run = _one_period_not_closer(runs["simultaneous"], period, excess)
     numbers, holds = claims.period_tracking({"simultaneous": run})
-    assert numbers["periods closer"] == "4/5"
+    assert numbers["periods closer"] == claims.Count(4, 5)
     assert not holds
 
 
@@ -105,7 +105,7 @@ def test_period_tracking_fails_if_the_network_drifts_away(runs):
     v = case1.verification.copy()
     v["network_q"] = v["actual_q"] + 0.3 * (v["step"] % 150) / 150      # error grows
     numbers, holds = claims.period_tracking({"simultaneous": claims.Run(case1.metrics, v)})
-    assert not holds and numbers["periods closer"] == "0/5"
+    assert not holds and numbers["periods closer"] == claims.Count(0, 5)
     assert numbers["error at period end"] > numbers["error at period start"]
 
 
@@ -117,7 +117,7 @@ def test_fig4_claims_fail_on_the_opposite_shape(runs):
     assert not claims.downstream_fall_then_rise(run)[1]
     numbers, _ = claims.sensor1_first_rise(run)
     assert numbers["change at 1st improvement"] == pytest.approx(-0.1)
-    assert numbers["falls at the later ones"] == "0/4"
+    assert numbers["falls at the later ones"] == claims.Count(0, 4)
 
 
 def test_tracking_claims_swap_when_case3_drifts_and_case2_tracks(runs):
@@ -194,7 +194,7 @@ def test_sensor1_claim_fails_on_one_wrong_change(runs, improvement, value):
     run = case1_with_changes(runs["simultaneous"].metrics, s1=tuple(changes))
     numbers, holds = claims.sensor1_first_rise(run)
     assert not holds, numbers
-    assert numbers["falls at the later ones"] == ("4/4" if improvement == 0 else "3/4")
+    assert numbers["falls at the later ones"] == claims.Count(4 if improvement == 0 else 3, 4)
     assert claims.downstream_fall_then_rise(run)[1]        # sensors 2-4 untouched
 
 

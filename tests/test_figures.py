@@ -195,11 +195,24 @@ def test_q_command_without_verification_is_a_one_line_error(tmp_path, capsys):
     assert "needs --verification" in capsys.readouterr().err
 
 
+COMPUTE = ("torch", "numba", "mhd_repro.physics", "mhd_repro.design", "mhd_repro.online",
+           "mhd_repro.baselines")
+"""What a figure or a table may never load: the plant, the designs, the learning."""
+
+
 def test_figures_and_tables_never_import_the_plant_or_the_learning():
-    # Restyling a figure must retrain nothing: the modules read results only.
-    code = ("import sys, mhd_repro.plots.online, mhd_repro.plots.offline, mhd_repro.analysis.tables\n"
-            "bad = [m for m in sys.modules if m in ('torch', 'numba') or m.startswith("
-            "('mhd_repro.physics.plant', 'mhd_repro.online', 'mhd_repro.design.offline', 'mhd_repro.design.optimum'))]\n"
-            "print(bad); sys.exit(1 if bad else 0)")
+    # Restyling a figure or a table must retrain nothing: every module under plots/ and
+    # analysis/ reads results only (mhd_repro.analysis.baselines is the baselines' table).
+    code = ("import importlib, pkgutil, sys\n"
+            "import mhd_repro.analysis, mhd_repro.plots\n"
+            "names = [m.name for p in (mhd_repro.analysis, mhd_repro.plots)\n"
+            "         for m in pkgutil.walk_packages(p.__path__, p.__name__ + '.')]\n"
+            "for name in names:\n"
+            "    importlib.import_module(name)\n"
+            f"compute = {COMPUTE!r}\n"
+            "bad = sorted(m for m in sys.modules if not m.startswith(('torch.', 'numba.'))\n"
+            "             and any(m == c or m.startswith(c + '.') for c in compute))\n"
+            "print(len(names), 'modules;', 'loaded:', bad)\n"
+            "sys.exit(1 if bad or len(names) < 10 else 0)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr

@@ -11,9 +11,10 @@ import pytest
 import synthetic_results as synth
 from scipy import stats
 
-from mhd_repro.analysis import seeds, sweeps
+from mhd_repro.analysis import seeds
+from mhd_repro.analysis.runs import collect, read_report_point
 from mhd_repro.plots import learning
-from mhd_repro.cases import CASE_KEYS as CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from mhd_repro.cases import CASE_KEYS, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
 
 SEEDS = (0, 3, 5, 8)
 TARGET = 1.5
@@ -44,7 +45,7 @@ def write_run(root, seed: int, case: str):
 
 @pytest.fixture()
 def runs(tmp_path):
-    return [(s, 1.6, c, write_run(tmp_path, s, c)) for s in SEEDS for c in CASES]
+    return [(s, 1.6, c, write_run(tmp_path, s, c)) for s in SEEDS for c in CASE_KEYS]
 
 
 def test_prediction_interval_of_one_run():
@@ -59,7 +60,7 @@ def test_prediction_interval_of_one_run():
 
 
 def test_statistics_over_seeds(runs):
-    table = seeds.statistics(sweeps.collect(runs), main_seed=3).set_index(["stage", "measure"])
+    table = seeds.statistics(collect(runs), main_seed=3).set_index(["stage", "measure"])
     case1 = [after_exit_mach(s, "simultaneous") for s in SEEDS]
     row = table.loc[("simultaneous", "exit_mach")]
     assert row.seeds == len(SEEDS)
@@ -81,7 +82,7 @@ def test_statistics_over_seeds(runs):
 
 
 def test_statistics_refuse_runs_that_do_not_fit(runs, tmp_path):
-    table = sweeps.collect(runs)
+    table = collect(runs)
     with pytest.raises(ValueError, match="seed 1 is not among the seeds"):
         seeds.statistics(table, main_seed=1)
     with pytest.raises(ValueError, match="no run of case"):
@@ -112,7 +113,7 @@ def test_seed_statistics_command_writes_csv_markdown_and_runs(runs, tmp_path):
 
 def test_learning_curves_draw_the_mean_and_range_over_seeds(runs):
     curves = learning.read_curves(runs)
-    fig = learning.learning_figure(curves, TARGET)
+    fig = learning.learning_figure(curves, TARGET, "(30 km, M 8)")
     cost_axis = fig.axes[0]
     line = next(l for l in cost_axis.lines if l.get_label().startswith("Case 1"))
     steps, mean = line.get_data()
@@ -136,3 +137,22 @@ def test_learning_curves_need_the_curve(runs):
     (run_dir / "metrics.json").write_text(json.dumps(metrics))
     with pytest.raises(ValueError, match="no learning curve"):
         learning.read_curves(runs)
+
+
+def test_the_tables_and_figures_name_the_runs_report_point(runs, tmp_path):
+    for _, _, _, run_dir in runs:
+        metrics = json.loads((run_dir / "metrics.json").read_text())
+        metrics["report_point"].update(altitude_km=27.0, mach=7.2)
+        (run_dir / "metrics.json").write_text(json.dumps(metrics))
+    assert read_report_point(runs) == "(27 km, M 7.2)"
+    paths = {name: tmp_path / file for name, file in seeds.OUTPUTS.items()}
+    seeds.write_tables(collect(runs), 0, paths, read_report_point(runs))
+    assert "| exit Mach at (27 km, M 7.2) |" in paths["markdown"].read_text()
+    fig = learning.learning_figure(learning.read_curves(runs), TARGET, read_report_point(runs))
+    assert fig.axes[1].get_title() == f"(b) exit Mach at (27 km, M 7.2) over {len(SEEDS)} seeds"
+    # runs reported at another point than the rest are refused, not averaged
+    metrics = json.loads((runs[0][3] / "metrics.json").read_text())
+    metrics["report_point"]["mach"] = 8.0
+    (runs[0][3] / "metrics.json").write_text(json.dumps(metrics))
+    with pytest.raises(ValueError, match=r"share one report point.*\(27 km, M 8\)"):
+        read_report_point(runs)

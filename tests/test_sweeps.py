@@ -28,8 +28,9 @@ import yaml
 import synthetic_results as synth
 from mhd_repro import cli
 from mhd_repro.analysis import sweeps
+from mhd_repro.analysis.runs import collect
 from mhd_repro.plots import sweeps as sweep_plots
-from mhd_repro.cases import PAPER_EXIT_MACH_AFTER
+from mhd_repro.cases import CASE_KEYS, PAPER_EXIT_MACH_AFTER
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = 1.5
@@ -67,8 +68,8 @@ SEEDS, FACTORS = (0, 1, 2), (1.0, 1.6)
 @pytest.fixture()
 def synthetic_sweep(tmp_path):
     runs = [(s, f, c, write_run(tmp_path, s, f, c))
-            for s in SEEDS for f in FACTORS for c in sweeps.CASES]
-    return runs, sweeps.collect(runs)
+            for s in SEEDS for f in FACTORS for c in CASE_KEYS]
+    return runs, collect(runs)
 
 
 # --- tables -----------------------------------------------------------------------------
@@ -76,7 +77,7 @@ def test_summary_holds_the_statistics_over_seeds(synthetic_sweep):
     _, runs = synthetic_sweep
     summary = sweeps.summarise(runs, TARGET)
     assert len(runs) == len(SEEDS) * len(FACTORS) * 3
-    for case in sweeps.CASES:
+    for case in CASE_KEYS:
         for factor in FACTORS:
             values = [after_exit_mach(s, factor, case) for s in SEEDS]
             row = summary[(summary["case"] == case) & (summary["recombination_factor"] == factor)
@@ -105,7 +106,7 @@ def test_worst_case_follows_the_cost(synthetic_sweep):
 
 
 def test_one_seed_has_no_spread(tmp_path):
-    runs = sweeps.collect([(0, 1.6, "simultaneous", write_run(tmp_path, 0, 1.6, "simultaneous"))])
+    runs = collect([(0, 1.6, "simultaneous", write_run(tmp_path, 0, 1.6, "simultaneous"))])
     row = sweeps.summarise(runs, TARGET).query("metric == 'after_exit_mach'").iloc[0]
     assert row["seeds"] == 1 and np.isnan(row["std"])
     assert "±" not in sweeps.readme_table(sweeps.summarise(runs, TARGET)).loc[0, "after"]
@@ -122,7 +123,7 @@ def test_tables_are_written_with_the_paper_only_at_the_main_factor(synthetic_swe
     assert len(rows) == 3 * len(FACTORS)
     for line in rows:
         cells = [c.strip() for c in line.strip("|").split("|")]
-        case = next(c for c in sweeps.CASES if c in cells[0])
+        case = next(c for c in CASE_KEYS if c in cells[0])
         paper = cells[list(sweeps.README_COLUMNS).index("paper")]
         if cells[1] == "1.6":
             assert paper.endswith(f"{PAPER_EXIT_MACH_AFTER[case]:.2f}")
@@ -133,11 +134,11 @@ def test_tables_are_written_with_the_paper_only_at_the_main_factor(synthetic_swe
 def test_a_mislabelled_or_repeated_run_is_refused(tmp_path):
     out = write_run(tmp_path, 1, 1.6, "sequential")
     with pytest.raises(ValueError, match="expects case 'simultaneous'"):
-        sweeps.collect([(1, 1.6, "simultaneous", out)])
+        collect([(1, 1.6, "simultaneous", out)])
     with pytest.raises(ValueError, match="seed 0"):
-        sweeps.collect([(0, 1.6, "sequential", out)])
+        collect([(0, 1.6, "sequential", out)])
     with pytest.raises(ValueError, match="twice"):
-        sweeps.collect([(1, 1.6, "sequential", out)] * 2)
+        collect([(1, 1.6, "sequential", out)] * 2)
 
 
 def test_cli_writes_tables_and_reports_errors_in_one_line(synthetic_sweep, tmp_path):
@@ -161,7 +162,7 @@ def test_seed_figure_shows_each_seed_and_the_paper_value(synthetic_sweep):
     fig = sweep_plots.seed_figure(runs, 1.6, TARGET)
     axes = fig.axes
     assert len(axes) == 3
-    for ax, case in zip(axes, sweeps.CASES):
+    for ax, case in zip(axes, CASE_KEYS):
         points = next(line for line in ax.lines if line.get_marker() == "o")
         assert list(points.get_xdata()) == list(SEEDS)
         assert np.allclose(points.get_ydata(), [after_exit_mach(s, 1.6, case) for s in SEEDS])
@@ -212,7 +213,7 @@ def test_figure_cli_writes_every_sweep_figure(synthetic_sweep, tmp_path):
                      "--out-dir", str(tmp_path / "fig")]) == 0
     names = sorted(p.name for p in (tmp_path / "fig").iterdir())
     assert names == sorted(["exit_mach_seeds.png", "exit_mach_model_error.png"]
-                           + [f"q_band_{c}.png" for c in sweeps.CASES])
+                           + [f"q_band_{c}.png" for c in CASE_KEYS])
     assert cli.main(["plot-sweeps", *args, "--exit-mach-target", "1.5", "--main-factor", "3",
                      "--out-dir", str(tmp_path / "fig")]) == 2
 
@@ -344,9 +345,10 @@ def test_what_reruns_a_finished_sweep(tmp_path):
     assert not {"sweep_optimum", "optimum", "plant_validation", "offline_design"} & set(added)
 
     for module, expected in (("online/common.py", {"online": 3, "seed_online": 3}),
-                             ("offline.py", {"offline_design": 1, "seed_offline_design": 1,
-                                             "q_init": 1, "seed_q_init": 1, "online": 3,
-                                             "seed_online": 3})):
+                             ("design/offline.py", {"offline_design": 1,
+                                                    "seed_offline_design": 1, "q_init": 1,
+                                                    "seed_q_init": 1, "online": 3,
+                                                    "seed_online": 3})):
         path = root / "src" / "mhd_repro" / module
         original = path.read_text()
         path.write_text(original + "\n# an edit\n")

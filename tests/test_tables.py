@@ -82,7 +82,7 @@ def _metrics_from_the_online_stage(tmp_path):
 def test_gap_closed_is_the_share_of_the_cost_gap(before, after, optimum, share):
     """Gap closed = (J_before - J_after) / (J_before - J_opt), on numbers for which the
     usual slips (J_after in the denominator, the remaining gap, no sign) give others."""
-    assert online_stage.gap_closed(before, after, optimum) == pytest.approx(share, abs=1e-12)
+    assert cases.gap_closed(before, after, optimum) == pytest.approx(share, abs=1e-12)
 
 
 def test_results_table_differences_and_gap_closed(tmp_path):
@@ -94,8 +94,8 @@ def test_results_table_differences_and_gap_closed(tmp_path):
     before = table.loc["off-line design (before)"]
     assert before["exit_mach"] == synth.BEFORE_EXIT_MACH
     assert before["difference"] == pytest.approx(synth.BEFORE_EXIT_MACH - 1.81)
-    for case, name in tables.CASE_NAMES.items():
-        row = table.loc[name]
+    for case, info in cases.CASES.items():
+        row = table.loc[info.label]
         assert row["exit_mach"] == synth.AFTER_EXIT_MACH[case]
         assert row["difference"] == pytest.approx(row["exit_mach"] - row["paper"])
         # the share of the cost gap closed, recomputed here from the 9-point mean costs

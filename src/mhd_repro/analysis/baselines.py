@@ -3,8 +3,9 @@
 Every run's learning curve (the verification on the 9 points every 30 passes, no
 exploration) gives, at 150, 300 and 750 passes, the share of the gap between the
 off-line design and the actual plant's optimum closed, (J_before - J) / (J_before - J_opt)
-of the 9-point mean cost J, and the exit Mach at (30 km, M 8) after 750 passes. Case 2
-flies 1200 passes and Case 3 775: they are read at 750, mid-run for Case 2.
+of the 9-point mean cost J, and the exit Mach at the report point after the budget: the
+passes the baselines flew, Case 1's 750 (config ``baselines.passes``). Case 2 flies 1200
+passes and Case 3 775: they are read at the budget, mid-run for Case 2.
 
 Outputs: ``runs.csv`` (one row per method and seed), ``baselines.csv`` (long: method,
 metric, seeds, mean, sd, min, max) and ``baselines.md`` (the README's table, mean +- sd).
@@ -19,17 +20,27 @@ import numpy as np
 import pandas as pd
 
 from .. import outputs
-from ..cases import CASE_KEYS, CASES
-from .sweeps import add_run_arguments, parse_runs, read_metrics
-from .tables import to_markdown
-from ..cases import BASELINES as METHOD_LABELS
+from ..cases import BASELINES, CASE_KEYS, CASES, gap_closed
+from .markdown import to_markdown
+from .runs import Listed, add_run_arguments, parse_runs, read_metrics, read_report_point
 
 PASSES = (150, 300, 750)
 """Passes at which the gap closed is compared."""
-BUDGET = 750
-"""Passes after which the exit Mach is compared (Case 1's budget)."""
-METHODS = CASE_KEYS + tuple(METHOD_LABELS)
-LABELS = {**{key: case.label for key, case in CASES.items()}, **METHOD_LABELS}
+METHODS = CASE_KEYS + tuple(BASELINES)
+LABELS = {**{key: case.label for key, case in CASES.items()}, **BASELINES}
+"""Method -> its row name (the cases' and the baselines' of :mod:`mhd_repro.cases`)."""
+
+
+def read_budget(runs: list[Listed]) -> int:
+    """The passes the baselines flew (the ``steps`` of their ``metrics.json``), at which
+    the exit Mach is compared; ValueError if the list has no baseline run or they flew
+    different numbers of passes."""
+    steps = {int(read_metrics(seed, method, run_dir)["steps"])
+             for seed, _, method, run_dir in runs if method in BASELINES}
+    if len(steps) != 1:
+        raise ValueError("the baseline runs must all fly the same passes (the budget), "
+                         f"they flew {sorted(steps) or 'none: no baseline run'}")
+    return steps.pop()
 
 
 def at(curve: list[dict], passes: int, key: str, where: Path) -> float:
@@ -40,22 +51,22 @@ def at(curve: list[dict], passes: int, key: str, where: Path) -> float:
     raise ValueError(f"{where}: the learning curve has no point at {passes} passes")
 
 
-def read_run(seed: int, method: str, run_dir: Path) -> dict:
-    """One row of ``runs.csv``."""
+def read_run(seed: int, method: str, run_dir: Path, budget: int) -> dict:
+    """One row of ``runs.csv``; ``budget``: the passes after which the exit Mach is read."""
     m = read_metrics(seed, method, run_dir)
     before, optimum = m["before"]["mean_cost"], m["optimum"]["mean_cost"]
     row = {"method": method, "seed": seed, "passes": int(m["steps"]),
            "before_mean_cost": before, "optimum_mean_cost": optimum}
     for n in PASSES:
-        cost = at(m["curve"], n, "mean_cost", run_dir)
-        row[f"gap_closed_{n}"] = (before - cost) / (before - optimum)
-    row[f"exit_mach_{BUDGET}"] = at(m["curve"], BUDGET, "report_exit_mach", run_dir)
+        row[f"gap_closed_{n}"] = gap_closed(before, at(m["curve"], n, "mean_cost", run_dir),
+                                            optimum)
+    row[f"exit_mach_{budget}"] = at(m["curve"], budget, "report_exit_mach", run_dir)
     return row
 
 
-def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+def summarise(runs: pd.DataFrame, budget: int) -> pd.DataFrame:
     """Long table: method, metric, seeds, mean, sd (sample), min, max."""
-    metrics = [f"gap_closed_{n}" for n in PASSES] + [f"exit_mach_{BUDGET}"]
+    metrics = [f"gap_closed_{n}" for n in PASSES] + [f"exit_mach_{budget}"]
     rows = []
     for method in [m for m in METHODS if m in set(runs.method)]:
         part = runs[runs.method == method]
@@ -67,7 +78,9 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def readme_table(summary: pd.DataFrame) -> str:
+def readme_table(summary: pd.DataFrame, budget: int, report: str) -> str:
+    """``baselines.md``: one row per method, mean ± sd over seeds; ``report`` names the
+    report point."""
     wide = []
     for method, part in summary.groupby("method", sort=False):
         row = {"method": LABELS[method], "seeds": int(part.seeds.iloc[0])}
@@ -78,8 +91,7 @@ def readme_table(summary: pd.DataFrame) -> str:
         wide.append(row)
     columns = {"method": ("method", "{}"), "seeds": ("seeds", "{}"),
                **{f"gap_closed_{n}": (f"gap closed at {n} passes", "{}") for n in PASSES},
-               f"exit_mach_{BUDGET}": (f"exit Mach at (30 km, M 8) after {BUDGET} passes",
-                                       "{}")}
+               f"exit_mach_{budget}": (f"exit Mach at {report} after {budget} passes", "{}")}
     return to_markdown(pd.DataFrame(wide), columns)
 
 
@@ -93,13 +105,15 @@ OUTPUTS = {"runs": "runs.csv", "csv": "baselines.csv", "markdown": "baselines.md
 
 
 def run(args) -> int:
-    runs = pd.DataFrame([read_run(seed, method, run_dir)
-                         for seed, _, method, run_dir in parse_runs(args, METHODS)])
-    summary = summarise(runs)
+    listed = parse_runs(args, METHODS)
+    budget = read_budget(listed)
+    runs = pd.DataFrame([read_run(seed, method, run_dir, budget)
+                         for seed, _, method, run_dir in listed])
+    summary = summarise(runs, budget)
     paths = outputs.paths(args, OUTPUTS)
     runs.to_csv(paths["runs"], index=False)
     summary.to_csv(paths["csv"], index=False)
-    table = readme_table(summary)
+    table = readme_table(summary, budget, read_report_point(listed))
     paths["markdown"].write_text(table)
     print(table)
     return 0

@@ -24,8 +24,8 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import CASE_KEYS
-from .sweeps import add_run_arguments, parse_runs, read_metrics
-from .tables import to_markdown
+from .markdown import to_markdown
+from .runs import add_run_arguments, parse_runs, read_metrics, report_point
 
 TRACKING_LIMIT = 0.1
 """Largest frozen-phase error (cost units) that still counts as tracking (issue 10)."""
@@ -34,6 +34,21 @@ SIMILAR_FRACTION = 0.5
 fraction of what learning changed (RMS before -> after)."""
 DOWNSTREAM = (2, 3, 4)
 """Sensors with a frozen phase in Cases 2 and 3 (sensor 1 is learned last)."""
+
+
+@dataclass(frozen=True)
+class Count:
+    """How many of a claim's events went its way in one seed ("4/5"); counts add up over
+    seeds (the claims table shows the total)."""
+
+    hits: int
+    total: int
+
+    def __add__(self, other: Count) -> Count:
+        return Count(self.hits + other.hits, self.total + other.total)
+
+    def __str__(self) -> str:
+        return f"{self.hits}/{self.total}"
 
 
 @dataclass(frozen=True)
@@ -82,7 +97,7 @@ def period_tracking(runs: dict[str, Run]) -> tuple[dict, bool]:
         end.append(inside.iloc[-1])
     start, end = np.array(start), np.array(end)
     return ({"error at period start": start.mean(), "error at period end": end.mean(),
-             "periods closer": f"{int(np.sum(end < start))}/{len(start)}"},
+             "periods closer": Count(int(np.sum(end < start)), len(start))},
             bool(np.all(end < start)))
 
 
@@ -97,7 +112,7 @@ def sensor1_first_rise(runs: dict[str, Run]) -> tuple[dict, bool]:
     """(ii) Fig. 4a: sensor 1 rises at the first improvement, then falls at each next."""
     change = _changes_at_improvements(runs["simultaneous"], 1)
     return ({"change at 1st improvement": change[0],
-             "falls at the later ones": f"{int(np.sum(change[1:] < 0))}/{len(change) - 1}"},
+             "falls at the later ones": Count(int(np.sum(change[1:] < 0)), len(change) - 1)},
             bool(change[0] > 0 and np.all(change[1:] < 0)))
 
 
@@ -188,7 +203,8 @@ class Claim:
     paper: str
     """The paper's words (Sec. VI)."""
     measure: str
-    """What is measured and when it holds in one seed."""
+    """What is measured and when it holds in one seed; ``{report_point}`` stands for the
+    report point's name (:func:`mhd_repro.analysis.runs.report_point`)."""
     compute: Callable[[dict[str, Run]], tuple[dict, bool]]
 
 
@@ -223,7 +239,7 @@ CLAIMS = [
           case3_tracks),
     Claim("vi", "Figs. 5, 7, 9", "the resulting optimal solutions are similar regardless of "
           "the method used",
-          f"after-profiles at (30 km, M 8): mean pairwise RMS difference of Mach and current "
+          "after-profiles at {report_point}: mean pairwise RMS difference of Mach and current "
           f"between the cases; holds if below {SIMILAR_FRACTION:g} x the mean RMS change "
           f"learning made (before -> after), for both", similar_solutions),
     Claim("vii", "Sec. VI.D", "The total updates therefore equal 775 versus 1200 for the "
@@ -238,9 +254,11 @@ def evaluate(runs: dict[int, dict[str, Run]]) -> tuple[pd.DataFrame, pd.DataFram
     """(claims table, per-seed table): each claim's measures and verdict over seeds.
 
     The per-seed table has one row per (claim, seed): its numbers and whether it holds.
-    The claims table has one row per claim: the numbers averaged over seeds (where they
-    are numbers), the share of seeds where it holds, and the verdict (more than half).
+    The claims table has one row per claim: the numbers averaged over seeds (a
+    :class:`Count` summed), the share of seeds where it holds, and the verdict (more than
+    half).
     """
+    report = report_point(run.metrics for cases in runs.values() for run in cases.values())
     per_seed = []
     for claim in CLAIMS:
         for seed in sorted(runs):
@@ -255,16 +273,14 @@ def evaluate(runs: dict[int, dict[str, Run]]) -> tuple[pd.DataFrame, pd.DataFram
         for column in [c for c in part.columns if c.startswith("value: ")]:
             name = column.removeprefix("value: ")
             cells = part[column]
-            if pd.api.types.is_numeric_dtype(cells):
+            if isinstance(cells.iloc[0], Count):
+                values.append(f"{name} {sum(cells, Count(0, 0))}")
+            else:
                 values.append(f"{name} {cells.mean():.3g}")
-            else:     # counts such as "4/5": the total over seeds
-                num = sum(int(c.split("/")[0]) for c in cells)
-                den = sum(int(c.split("/")[1]) for c in cells)
-                values.append(f"{name} {num}/{den}")
         held = int(part.holds.sum())
         rows.append({"claim": claim.key, "figure": claim.figure, "paper": claim.paper,
-                     "measure": claim.measure, "value": "; ".join(values),
-                     "seeds_holding": held, "seeds": len(part),
+                     "measure": claim.measure.format(report_point=report),
+                     "value": "; ".join(values), "seeds_holding": held, "seeds": len(part),
                      "share": held / len(part), "verdict": "yes" if held > len(part) / 2
                      else "no"})
     return pd.DataFrame(rows), per_seed

@@ -13,8 +13,8 @@ this gives the mean, the sample standard deviation, the range, the value of the 
 with whether the paper's value lies in it.
 
 Outputs (:func:`write_tables`): ``runs.csv`` (one row per seed and case, as
-``sweeps.collect`` reads it), ``seeds.csv`` (long: stage, measure, statistics) and
-``seeds.md`` (the README's table).
+:func:`mhd_repro.analysis.runs.collect` reads it), ``seeds.csv`` (long: stage, measure,
+statistics) and ``seeds.md`` (the README's table).
 """
 
 from __future__ import annotations
@@ -27,17 +27,23 @@ import pandas as pd
 from scipy import stats
 
 from .. import outputs
-from ..cases import CASE_KEYS as CASES
-from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
-from .sweeps import add_run_arguments, collect, parse_runs
-from .tables import CASE_NAMES, to_markdown
+from ..cases import CASE_KEYS, CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from .markdown import to_markdown
+from .runs import add_run_arguments, collect, parse_runs, read_report_point
 
 CONFIDENCE = 0.95
 """Coverage of the prediction interval of one run."""
 
-MEASURES = {"exit_mach": "exit Mach at (30 km, M 8)", "mean_cost": "9-point mean J",
+MEASURES = ("exit_mach", "mean_cost", "gap_closed")
+"""The results table's measures: exit Mach at the report point, 9-point mean J, gap to
+the optimum closed."""
+
+
+def measure_names(report: str) -> dict[str, str]:
+    """Measure -> its name in ``seeds.md`` (the results table's columns); ``report`` names
+    the report point (:func:`mhd_repro.analysis.runs.report_point`)."""
+    return {"exit_mach": f"exit Mach at {report}", "mean_cost": "9-point mean J",
             "gap_closed": "gap to optimum closed"}
-"""Measure -> what it is (the results table's columns)."""
 
 
 def prediction_interval(values, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -62,29 +68,31 @@ def per_stage(runs: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for seed, group in runs.groupby("seed", sort=True):
         group = group.set_index("case")
-        missing = [c for c in CASES if c not in group.index]
+        missing = [c for c in CASE_KEYS if c not in group.index]
         if missing:
             raise ValueError(f"seed {seed}: no run of case(s) {missing}")
         for column in ("before_exit_mach", "before_mean_cost", "optimum_mean_cost"):
-            if np.ptp(group.loc[list(CASES), column].to_numpy()) > 1e-12:
+            if np.ptp(group.loc[list(CASE_KEYS), column].to_numpy()) > 1e-12:
                 raise ValueError(f"seed {seed}: the cases disagree on {column} "
                                  f"{group[column].tolist()}: not one design and optimum")
-        first = group.loc[CASES[0]]
+        first = group.loc[CASE_KEYS[0]]
         rows.append({"stage": "before", "seed": seed, "exit_mach": first.before_exit_mach,
                      "mean_cost": first.before_mean_cost, "gap_closed": 0.0})
         rows += [{"stage": case, "seed": seed, "exit_mach": group.loc[case, "after_exit_mach"],
                   "mean_cost": group.loc[case, "after_mean_cost"],
-                  "gap_closed": group.loc[case, "gap_closed"]} for case in CASES]
+                  "gap_closed": group.loc[case, "gap_closed"]} for case in CASE_KEYS]
         rows.append({"stage": "optimum", "seed": seed, "exit_mach": first.optimum_exit_mach,
                      "mean_cost": first.optimum_mean_cost, "gap_closed": 1.0})
     return pd.DataFrame(rows)
 
 
-STAGE_NAMES = {"before": "off-line design (before)", **CASE_NAMES,
+STAGE_NAMES = {"before": "off-line design (before)",
+               **{key: case.label for key, case in CASES.items()},
                "optimum": "optimum of the actual plant"}
+"""Stage -> its row name (the results table's)."""
 PAPER = {("before", "exit_mach"): PAPER_EXIT_MACH_BEFORE,
          **{(case, "exit_mach"): value for case, value in PAPER_EXIT_MACH_AFTER.items()}}
-"""The paper's values (Sec. VI): the exit Mach at (30 km, M 8) only."""
+"""The paper's values (Sec. VI): the exit Mach at the report point only."""
 
 
 def statistics(runs: pd.DataFrame, main_seed: int) -> pd.DataFrame:
@@ -123,8 +131,11 @@ def statistics(runs: pd.DataFrame, main_seed: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def readme_table(table: pd.DataFrame, main_seed: int) -> pd.DataFrame:
-    """``statistics`` as printed in ``seeds.md``: one row per (stage, measure)."""
+def readme_table(table: pd.DataFrame, report: str) -> pd.DataFrame:
+    """``statistics`` as printed in ``seeds.md``: one row per (stage, measure); ``report``
+    names the report point."""
+    names = measure_names(report)
+
     def fmt(measure, value):
         if pd.isna(value):
             return "-"
@@ -133,7 +144,7 @@ def readme_table(table: pd.DataFrame, main_seed: int) -> pd.DataFrame:
     rows = []
     for r in table.itertuples():
         rows.append({
-            "stage": STAGE_NAMES[r.stage], "measure": MEASURES[r.measure],
+            "stage": STAGE_NAMES[r.stage], "measure": names[r.measure],
             "mean_sd": f"{fmt(r.measure, r.mean)} ± {fmt(r.measure, r.sd)}",
             "range": f"{fmt(r.measure, r.min)} - {fmt(r.measure, r.max)}",
             "main_seed": fmt(r.measure, r.main_seed),
@@ -157,15 +168,15 @@ OUTPUTS = {"runs": "runs.csv", "csv": "seeds.csv", "markdown": "seeds.md"}
 """The stage's outputs: name -> file name under --out-dir."""
 
 
-def write_tables(runs: pd.DataFrame, main_seed: int, paths: dict[str, Path]
+def write_tables(runs: pd.DataFrame, main_seed: int, paths: dict[str, Path], report: str
                  ) -> dict[str, Path]:
     """Write the per-seed runs, the statistics as CSV and as Markdown to ``paths``
-    (:data:`OUTPUTS`' names)."""
+    (:data:`OUTPUTS`' names); ``report`` names the report point."""
     table = statistics(runs, main_seed)
     runs.drop(columns=["run_dir"]).to_csv(paths["runs"], index=False)
     table.to_csv(paths["csv"], index=False)
-    paths["markdown"].write_text(to_markdown(readme_table(table, main_seed),
-                                       readme_columns(runs.seed.nunique(), main_seed)))
+    paths["markdown"].write_text(to_markdown(readme_table(table, report),
+                                             readme_columns(runs.seed.nunique(), main_seed)))
     return paths
 
 
@@ -178,8 +189,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    runs = collect(parse_runs(args))
-    paths = write_tables(runs, args.main_seed, outputs.paths(args, OUTPUTS))
+    listed = parse_runs(args)
+    runs = collect(listed)
+    paths = write_tables(runs, args.main_seed, outputs.paths(args, OUTPUTS),
+                         read_report_point(listed))
     print(f"seeds: {runs.seed.nunique()} seeds -> " + ", ".join(map(str, paths.values())))
     print(paths["markdown"].read_text())
     return 0

@@ -2,10 +2,10 @@
 
 A sweep runs the three cases of Sec. V for every seed and every model error (the actual
 plant's recombination factor beta_actual / beta_nominal). Each run's ``metrics.json``
-gives one row of :func:`collect`; :func:`summarise` then reduces the seeds of each
-(case, model error) to the mean, the spread (sample standard deviation), the range and
-the worst case of each result. Whether a result trusts a learning algorithm is decided
-by its spread and its worst seed, not by one lucky run.
+gives one row of :func:`mhd_repro.analysis.runs.collect`; :func:`summarise` then reduces
+the seeds of each (case, model error) to the mean, the spread (sample standard
+deviation), the range and the worst case of each result. Whether a result trusts a
+learning algorithm is decided by its spread and its worst seed, not by one lucky run.
 
 "Worst" follows the cost of Eq. 3: for an exit Mach number the seed farthest from the
 target M_e (the exit-Mach term of J), for the 9-point mean cost J the largest, for the
@@ -19,87 +19,21 @@ case, recombination_factor, metric, seeds, mean, std, min, max, worst, worst_see
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .. import outputs
-from ..cases import CASE_KEYS as CASES
-from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
-from .tables import CASE_NAMES, to_markdown
-
-METRICS = {
-    "before_exit_mach": "exit Mach at the report point, off-line design on the actual plant",
-    "after_exit_mach": "exit Mach at the report point after on-line learning",
-    "optimum_exit_mach": "exit Mach at the report point, the actual plant's optimum",
-    "before_mean_cost": "9-point mean J of Eq. 3, off-line design on the actual plant",
-    "after_mean_cost": "9-point mean J after on-line learning",
-    "optimum_mean_cost": "9-point mean J of the actual plant's optimum",
-    "gap_closed": "share of the cost gap between design and optimum closed on-line",
-    "choked_episodes": "time steps whose (explored) pass choked",
-}
-"""Per-run results (columns of ``runs.csv``) and what each is."""
+from ..cases import CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE
+from .markdown import to_markdown
+from .runs import add_run_arguments, collect, parse_runs
 
 WORST = {"before_exit_mach": "target", "after_exit_mach": "target",
          "optimum_exit_mach": "target", "before_mean_cost": "max", "after_mean_cost": "max",
          "optimum_mean_cost": "max", "gap_closed": "min", "choked_episodes": "max"}
-"""Which seed is the worst: farthest from M_e ("target"), largest or smallest value."""
-
-
-def read_metrics(seed: int, case: str, run_dir: str | Path) -> dict:
-    """``run_dir/metrics.json`` of the on-line stage, checked to be that case and seed.
-
-    Raises ValueError if the file belongs to another case or seed than the caller says
-    (a mislabelled run would silently move a point between curves).
-    """
-    path = Path(run_dir) / "metrics.json"
-    metrics = json.loads(path.read_text())
-    if metrics["case"] != case or int(metrics["seed"]) != int(seed):
-        raise ValueError(f"{path} holds case {metrics['case']!r}, seed {metrics['seed']}; "
-                         f"the run list expects case {case!r}, seed {seed}")
-    return metrics
-
-
-def read_run(seed: int, factor: float, case: str, run_dir: str | Path) -> dict:
-    """One row of :func:`collect` from ``run_dir/metrics.json`` (see :func:`read_metrics`)."""
-    metrics = read_metrics(seed, case, run_dir)
-    optimum = metrics.get("optimum") or {}
-    return {
-        "seed": int(seed), "recombination_factor": float(factor), "case": case,
-        "steps": int(metrics["steps"]),
-        "before_exit_mach": metrics["before"]["report_exit_mach"],
-        "after_exit_mach": metrics["after"]["report_exit_mach"],
-        "optimum_exit_mach": optimum.get("report_exit_mach", np.nan),
-        "before_mean_cost": metrics["before"]["mean_cost"],
-        "after_mean_cost": metrics["after"]["mean_cost"],
-        "optimum_mean_cost": optimum.get("mean_cost", np.nan),
-        "gap_closed": metrics.get("gap_closed", np.nan),
-        "choked_episodes": metrics.get("choked_episodes", np.nan),
-        "run_dir": str(run_dir),
-    }
-
-
-def collect(runs: list[tuple[int, float, str, str | Path]]) -> pd.DataFrame:
-    """All runs of a sweep, one row each, sorted by case (paper order), factor, seed.
-
-    Parameters
-    ----------
-    runs : list of (seed, recombination_factor, case, run_dir)
-        ``run_dir`` holds the on-line stage's ``metrics.json`` (and ``verification.csv``).
-    """
-    if not runs:
-        raise ValueError("a sweep needs at least one run")
-    table = pd.DataFrame([read_run(*run) for run in runs])
-    duplicated = table.duplicated(["seed", "recombination_factor", "case"])
-    if duplicated.any():
-        raise ValueError("the same (seed, factor, case) appears twice: "
-                         f"{table.loc[duplicated, ['seed', 'recombination_factor', 'case']].values.tolist()}")
-    order = {case: i for i, case in enumerate(CASES)}
-    return (table.sort_values(["case", "recombination_factor", "seed"],
-                              key=lambda col: col.map(order) if col.name == "case" else col)
-            .reset_index(drop=True))
+"""Which seed is the worst, per :data:`~mhd_repro.analysis.runs.METRICS` result: farthest
+from M_e ("target"), largest or smallest value."""
 
 
 def _worst_index(values: pd.Series, rule: str, exit_mach_target: float):
@@ -114,7 +48,7 @@ def summarise(runs: pd.DataFrame, exit_mach_target: float) -> pd.DataFrame:
     Parameters
     ----------
     runs : DataFrame
-        :func:`collect`'s table.
+        :func:`~mhd_repro.analysis.runs.collect`'s table.
     exit_mach_target : float
         M_e of Eq. 3 (config ``cost.exit_mach_target``): the worst exit Mach is the one
         farthest from it.
@@ -165,7 +99,7 @@ def readme_table(summary: pd.DataFrame, main_factor: float | None = None) -> pd.
         stats = group.set_index("metric")
         at_main = main_factor is not None and np.isclose(factor, main_factor)
         rows.append({
-            "case": CASE_NAMES[case], "factor": f"{factor:g}",
+            "case": CASES[case].label, "factor": f"{factor:g}",
             "seeds": str(stats.loc["after_exit_mach", "seeds"]),
             "before": _mean_sd(stats, "before_exit_mach", "{:.3f}"),
             "after": _mean_sd(stats, "after_exit_mach", "{:.3f}"),
@@ -208,35 +142,6 @@ def write_tables(runs: pd.DataFrame, exit_mach_target: float, paths: dict[str, P
 
 
 # --- CLI --------------------------------------------------------------------------------
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--run SEED FACTOR CASE DIR`` (repeated) and ``--exit-mach-target``."""
-    parser.add_argument("--run", nargs=4, action="append", required=True,
-                        metavar=("SEED", "FACTOR", "CASE", "DIR"),
-                        help="one on-line run: seed, recombination factor, case, and the "
-                             "directory holding its metrics.json and verification.csv")
-    parser.add_argument("--exit-mach-target", type=float, required=True, metavar="M_E",
-                        help="M_e of Eq. 3 (config cost.exit_mach_target)")
-    parser.add_argument("--main-factor", type=float, default=None, metavar="FACTOR",
-                        help="the experiment's recombination factor (the paper's values "
-                             "are shown there)")
-
-
-def parse_runs(args, known=CASES) -> list[tuple[int, float, str, Path]]:
-    """The ``--run`` arguments, typed; ValueError names a bad one. ``known``: the case
-    (or baseline) names a run may have."""
-    runs = []
-    for seed, factor, case, run_dir in args.run:
-        if case not in known:
-            raise ValueError(f"--run {seed} {factor} {case}: unknown case, expected one of "
-                             f"{list(known)}")
-        try:
-            runs.append((int(seed), float(factor), case, Path(run_dir)))
-        except ValueError:
-            raise ValueError(f"--run {seed} {factor} {case} {run_dir}: SEED must be an "
-                             "integer and FACTOR a number") from None
-    return runs
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     outputs.add_arguments(parser, OUTPUTS, "results/sweeps")

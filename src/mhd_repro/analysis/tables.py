@@ -13,17 +13,15 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..cases import CASE_KEYS as CASES
-from ..cases import CASES as CASE_INFO
-from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE, PAPER_TABLE_I
 from .. import outputs
+from ..cases import (CASE_KEYS, CASES, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE,
+                     PAPER_TABLE_I)
 from ..config import Config, load_config
+from .markdown import to_markdown
+from .runs import report_point
 
 CONFIG_SECTIONS = ("cost",)
 """The config sections this stage reads; its rule tracks exactly these as params."""
-
-CASE_NAMES = {key: case.label for key, case in CASE_INFO.items()}
-"""Row names of the tables (``Case 1, simultaneous``)."""
 
 WEIGHT_MEANING = {
     "p1": "exit-Mach error (M(x_f) - M_e)^2",
@@ -70,17 +68,17 @@ def results_table(metrics: dict[str, dict], optimum: dict) -> pd.DataFrame:
         (9-point mean J),
         ``gap_closed`` ((J_before - J_after) / (J_before - J_opt)).
     """
-    missing = [c for c in CASES if c not in metrics]
+    missing = [c for c in CASE_KEYS if c not in metrics]
     if missing:
         raise ValueError(f"results table: no metrics for case(s) {missing}")
-    first = metrics[CASES[0]]
+    first = metrics[CASE_KEYS[0]]
     before = first["before"]
-    for case in CASES[1:]:
+    for case in CASE_KEYS[1:]:
         other = metrics[case]["before"]
         # One design, one plant: the cases must start from the same point.
         if abs(other["report_exit_mach"] - before["report_exit_mach"]) > 1e-9:
             raise ValueError(f"case {case} starts from exit Mach {other['report_exit_mach']} "
-                             f"but {CASES[0]} from {before['report_exit_mach']}")
+                             f"but {CASE_KEYS[0]} from {before['report_exit_mach']}")
     opt = optimum["plants"]["actual"]
     if abs(first["optimum"]["mean_cost"] - opt["mean_cost"]) > 1e-9:
         raise ValueError("the on-line metrics were computed against another optimum.json "
@@ -89,9 +87,9 @@ def results_table(metrics: dict[str, dict], optimum: dict) -> pd.DataFrame:
              "exit_mach": before["report_exit_mach"], "paper": PAPER_EXIT_MACH_BEFORE,
              "exit_mach_min": min(before["exit_mach"]), "exit_mach_max": max(before["exit_mach"]),
              "mean_cost": before["mean_cost"], "gap_closed": 0.0}]
-    for case in CASES:
+    for case in CASE_KEYS:
         m = metrics[case]
-        rows.append({"stage": CASE_NAMES[case], "steps": m["steps"],
+        rows.append({"stage": CASES[case].label, "steps": m["steps"],
                      "exit_mach": m["after"]["report_exit_mach"],
                      "paper": PAPER_EXIT_MACH_AFTER[case],
                      "exit_mach_min": min(m["after"]["exit_mach"]),
@@ -114,35 +112,20 @@ def results_table(metrics: dict[str, dict], optimum: dict) -> pd.DataFrame:
 
 
 # --- writing ----------------------------------------------------------------------------
-def to_markdown(table: pd.DataFrame, columns: dict[str, tuple[str, str]]) -> str:
-    """A GitHub-flavoured Markdown table (no extra dependency).
-
-    Parameters
-    ----------
-    table : DataFrame
-    columns : dict
-        Column -> (header, format spec such as ``"{:.3f}"``); only these columns, in
-        this order. Missing values (None, NaN) print as "-".
-    """
-    lines = ["| " + " | ".join(h for h, _ in columns.values()) + " |",
-             "|" + "|".join("---" for _ in columns) + "|"]
-    for _, row in table.iterrows():
-        cells = []
-        for col, (_, fmt) in columns.items():
-            value = row[col]
-            cells.append("-" if value is None or pd.isna(value) else fmt.format(value))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
 TABLE_I_COLUMNS = {"weight": ("weight", "{}"), "term": ("multiplies, in Eq. 3", "{}"),
                    "value": ("this run (config)", "{:g}"), "paper": ("paper (Table I)", "{:g}")}
-RESULTS_COLUMNS = {
-    "stage": ("controllers", "{}"), "steps": ("time steps", "{:d}"),
-    "exit_mach": ("exit Mach at (30 km, M 8)", "{:.3f}"), "paper": ("paper (Sec. VI)", "{:.2f}"),
-    "difference": ("difference", "{:+.3f}"), "exit_mach_9_points": ("exit Mach, 9 points", "{}"),
-    "mean_cost": ("9-point mean J", "{:.3f}"), "gap_closed": ("gap to optimum closed", "{:.0%}")}
-"""Markdown header and format of each column."""
+"""Markdown header and format of each column of Table I."""
+
+
+def results_columns(report: str) -> dict[str, tuple[str, str]]:
+    """Markdown header and format of each column of the results table; ``report`` names
+    the report point (:func:`mhd_repro.analysis.runs.report_point`)."""
+    return {"stage": ("controllers", "{}"), "steps": ("time steps", "{:d}"),
+            "exit_mach": (f"exit Mach at {report}", "{:.3f}"),
+            "paper": ("paper (Sec. VI)", "{:.2f}"), "difference": ("difference", "{:+.3f}"),
+            "exit_mach_9_points": ("exit Mach, 9 points", "{}"),
+            "mean_cost": ("9-point mean J", "{:.3f}"),
+            "gap_closed": ("gap to optimum closed", "{:.0%}")}
 
 
 OUTPUTS = {"table_i_csv": "table1_cost_weights.csv", "table_i_md": "table1_cost_weights.md",
@@ -161,7 +144,8 @@ def write_tables(config: Config, metrics: dict[str, dict], optimum: dict,
     written = {}
     for name, table, markdown in [
             ("table_i", table_i(config), to_markdown(table_i(config), TABLE_I_COLUMNS)),
-            ("results", results, to_markdown(shown, RESULTS_COLUMNS))]:
+            ("results", results, to_markdown(
+                shown, results_columns(report_point(metrics.values()))))]:
         table.to_csv(paths[f"{name}_csv"], index=False)
         paths[f"{name}_md"].write_text(markdown)
         written[name] = paths[f"{name}_md"]
@@ -171,7 +155,7 @@ def write_tables(config: Config, metrics: dict[str, dict], optimum: dict,
 # --- CLI --------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mhd-repro tables``."""
-    for case in CASES:
+    for case in CASE_KEYS:
         parser.add_argument(f"--{case}", type=Path, required=True, metavar="JSON",
                             help=f"results/online/{case}/metrics.json")
     parser.add_argument("--optimum", type=Path, required=True, metavar="JSON",
@@ -181,7 +165,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     config = load_config(args.config, args.overrides)
-    metrics = {case: json.loads(getattr(args, case).read_text()) for case in CASES}
+    metrics = {case: json.loads(getattr(args, case).read_text()) for case in CASE_KEYS}
     optimum = json.loads(args.optimum.read_text())
     for path in write_tables(config, metrics, optimum, outputs.paths(args, OUTPUTS)).values():
         print(f"tables: wrote {path} (and .csv)")

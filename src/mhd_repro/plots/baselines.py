@@ -1,11 +1,12 @@
 """The baselines against Cases 1-3 at equal passes: ``figures/baselines.png``.
 
-(a) the 9-point mean cost J of Eq. 3 and (b) the exit Mach at (30 km, M 8), both from
-the verification every 30 passes (no exploration, actual plant), against the passes
+(a) the 9-point mean cost J of Eq. 3 and (b) the exit Mach at the report point, both
+from the verification every 30 passes (no exploration, actual plant), against the passes
 flown through the actual plant, for the three cases and the two baselines: the mean over
 seeds as a line, the seeds' range shaded; the off-line design's level (mean over seeds)
-and the actual plant's optimum as horizontal lines; a vertical line at Case 1's budget of
-750 passes, where the table compares them (Case 2 goes on to 1200, Case 3 to 775).
+and the actual plant's optimum as horizontal lines; a vertical line at Case 1's budget,
+the passes the baselines flew (750), where the table compares them (Case 2 goes on to
+1200, Case 3 to 775).
 """
 
 from __future__ import annotations
@@ -18,11 +19,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-from ..analysis.baselines import BUDGET, LABELS, METHODS  # noqa: E402
-from ..analysis.sweeps import add_run_arguments, parse_runs  # noqa: E402
-from .learning import design_and_optimum, mean_and_range, read_curves  # noqa: E402
-from .style import figure_style, save  # noqa: E402
-from .sweeps import CASE_COLOURS, _target_line  # noqa: E402
+from ..analysis.baselines import LABELS, METHODS, read_budget  # noqa: E402
+from ..analysis.runs import add_run_arguments, parse_runs, read_report_point  # noqa: E402
+from .learning import design_and_optimum, mean_and_range, panels, read_curves  # noqa: E402
+from .style import CASE_COLOURS, figure_style, save, target_line  # noqa: E402
 
 COLOURS = {**CASE_COLOURS, "model_based": "tab:orange", "spsa": "tab:cyan"}
 """The cases keep their colours of the other figures; red is the design's level."""
@@ -30,27 +30,29 @@ LINES = {"model_based": "--", "spsa": "--"}
 """Baselines dashed, cases solid."""
 
 
-def baselines_figure(curves, exit_mach_target: float) -> plt.Figure:
-    """The two-panel figure of the module docstring from :func:`read_curves`' table."""
+def baselines_figure(curves, exit_mach_target: float, budget: int, report: str
+                     ) -> plt.Figure:
+    """The two-panel figure of the module docstring from :func:`read_curves`' table;
+    ``budget``: Case 1's passes (:func:`mhd_repro.analysis.baselines.read_budget`),
+    ``report`` names the report point."""
     seeds = curves.seed.nunique()
     with figure_style():
         fig, axes = plt.subplots(1, 2, figsize=(10, 4.8), constrained_layout=True)
-        for ax, value, label in ((axes[0], "mean_cost", "9-point mean cost J (Eq. 3)"),
-                                 (axes[1], "report_exit_mach", "exit Mach at (30 km, M 8)")):
+        for ax, value, label in panels(axes, report):
             for method in METHODS:
                 mean_and_range(ax, curves[curves.case == method], value, COLOURS[method],
                                f"{LABELS[method]}, mean", ls=LINES.get(method, "-"),
                                alpha=0.10)
             design_and_optimum(ax, curves, value)
-            ax.axvline(BUDGET, color="0.5", lw=0.8)
+            ax.axvline(budget, color="0.5", lw=0.8)
             ax.set_xlabel("passes through the actual plant (one per time step)")
             ax.set_ylabel(label)
-        axes[0].text(BUDGET, 1.0, f" {BUDGET} passes (Case 1's budget)",
+        axes[0].text(budget, 1.0, f" {budget} passes (Case 1's budget)",
                      transform=axes[0].get_xaxis_transform(), va="top", fontsize=8,
                      color="0.4")
-        _target_line(axes[1], exit_mach_target)
+        target_line(axes[1], exit_mach_target)
         axes[0].set_title(f"(a) 9-point mean cost J over {seeds} seeds (lower is better)")
-        axes[1].set_title(f"(b) exit Mach at (30 km, M 8) over {seeds} seeds")
+        axes[1].set_title(f"(b) exit Mach at {report} over {seeds} seeds")
         handles, labels = axes[1].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
         fig.suptitle("Cases 1-3 against two baselines on the same flight: line, mean over "
@@ -64,8 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    curves = read_curves(parse_runs(args, METHODS))
-    save(baselines_figure(curves, args.exit_mach_target), args.out)
+    listed = parse_runs(args, METHODS)
+    curves = read_curves(listed)
+    save(baselines_figure(curves, args.exit_mach_target, read_budget(listed),
+                          read_report_point(listed)), args.out)
     print(f"baselines: {curves.seed.nunique()} seeds, {curves.case.nunique()} methods "
           f"-> {args.out}")
     return 0

@@ -1,9 +1,9 @@
 """The off-line design figure, from saved results only (``figures/offline_design.png``).
 
-Mach number and beam current along the channel at the report point (30 km, M 8): the
-DP design against the direct optimum of the 100 currents, on the nominal model (where the
-design was made) and on the actual plant (where the on-line phase starts from it). On the
-actual plant the nominal optimum is drawn too: it shows what the model error alone costs.
+Mach number and beam current along the channel at the report point: the DP design
+against the direct optimum of the 100 currents, on the nominal model (where the design was
+made) and on the actual plant (where the on-line phase starts from it). On the actual
+plant the nominal optimum is drawn too: it shows what the model error alone costs.
 
 The command ``mhd-repro plot-offline`` writes it from ``design_metrics.json`` and
 ``optimum.json`` (their ``report_point.profiles``).

@@ -4,7 +4,7 @@
   verification points (solid) and the Q network's average (dashed) against the time
   step, with the improvement steps marked.
 - :func:`profile_figure` (Figs. 5, 7, 9): Mach number and beam current along the channel at
-  the report point (30 km, M 8) before and after the case, with the actual plant's optimum.
+  the report point before and after the case, with the actual plant's optimum.
 
 The command ``mhd-repro plot-online`` writes either from ``results/online/<case>/``.
 """

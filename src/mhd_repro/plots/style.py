@@ -42,6 +42,10 @@ STAGE_STYLES = {
 }
 """Line style of each profile in Figs. 5, 7, 9."""
 
+CASE_COLOURS = {"simultaneous": "tab:blue", "sequential": "tab:green",
+                "bootstrapped": "tab:purple"}
+"""Colour of each case in the figures over seeds (sweeps, learning curves, baselines)."""
+
 LABELS = {
     "x": "position along the channel x (m)",
     "mach": "Mach number M",
@@ -65,6 +69,13 @@ def case_title(case: str) -> tuple[str, str, int, int]:
         return CASE_TITLES[case]
     except KeyError:
         raise ValueError(f"unknown case {case!r}; expected one of {list(CASE_TITLES)}") from None
+
+
+def target_line(ax, exit_mach_target: float) -> None:
+    """M_e of Eq. 3 as a horizontal line, named at the right edge of ``ax``."""
+    ax.axhline(exit_mach_target, color="0.5", lw=0.8, ls="-.")
+    ax.text(1.0, exit_mach_target, r" $M_e$", transform=ax.get_yaxis_transform(),
+            va="center", ha="left", fontsize=8, color="0.4")
 
 
 def save(fig, path: str | Path) -> Path:

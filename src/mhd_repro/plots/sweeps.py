@@ -12,7 +12,9 @@ a band over seeds.
   over seeds with the seeds' range shaded.
 
 Every number is read from the on-line runs' results (``metrics.json``,
-``verification.csv``); the paper's values come from :mod:`mhd_repro.analysis.tables`.
+``verification.csv``), listed and tabled as for the sweep's tables
+(:mod:`mhd_repro.analysis.sweeps`: ``--run``, ``collect``); the paper's values come from
+:mod:`mhd_repro.cases`.
 """
 
 from __future__ import annotations
@@ -28,24 +30,15 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .. import outputs
-from ..analysis import sweeps
-from ..cases import PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
-from .style import (LABELS, Q_PANEL_SENSORS, SENSOR_COLOURS, STAGE_STYLES,  # noqa: E402
-                    case_title, figure_style, save)
+from .. import outputs  # noqa: E402
+from ..analysis import sweeps  # noqa: E402
+from ..cases import CASE_KEYS, PAPER_EXIT_MACH_AFTER, PAPER_EXIT_MACH_BEFORE  # noqa: E402
+from .style import (CASE_COLOURS, LABELS, Q_PANEL_SENSORS, SENSOR_COLOURS,  # noqa: E402
+                    STAGE_STYLES, case_title, figure_style, save, target_line)
 
-CASE_COLOURS = {"simultaneous": "tab:blue", "sequential": "tab:green",
-                "bootstrapped": "tab:purple"}
-"""Colour of each case in the sweep figures."""
 CASE_OFFSETS = {"simultaneous": -1.0, "sequential": 0.0, "bootstrapped": 1.0}
 """Horizontal offset of each case's error bars, in units of 1.5 % of the factor range,
 so that they do not hide one another."""
-
-
-def _target_line(ax, exit_mach_target: float) -> None:
-    ax.axhline(exit_mach_target, color="0.5", lw=0.8, ls="-.")
-    ax.text(1.0, exit_mach_target, r" $M_e$", transform=ax.get_yaxis_transform(),
-            va="center", ha="left", fontsize=8, color="0.4")
 
 
 def seed_figure(runs: pd.DataFrame, main_factor: float, exit_mach_target: float
@@ -55,7 +48,7 @@ def seed_figure(runs: pd.DataFrame, main_factor: float, exit_mach_target: float
     Parameters
     ----------
     runs : DataFrame
-        :func:`mhd_repro.analysis.sweeps.collect`'s table.
+        :func:`mhd_repro.analysis.runs.collect`'s table.
     main_factor : float
         The experiment's recombination factor (the paper's values belong to it).
     exit_mach_target : float
@@ -65,8 +58,8 @@ def seed_figure(runs: pd.DataFrame, main_factor: float, exit_mach_target: float
     if here.empty:
         raise ValueError(f"no run at the experiment's recombination factor {main_factor:g}")
     with figure_style():
-        fig, axes = plt.subplots(1, len(sweeps.CASES), figsize=(11, 4.4), sharey=True)
-        for ax, case in zip(axes, sweeps.CASES):
+        fig, axes = plt.subplots(1, len(CASE_KEYS), figsize=(11, 4.4), sharey=True)
+        for ax, case in zip(axes, CASE_KEYS):
             rows = here[here["case"] == case].sort_values("seed")
             name, algorithm, _, _ = case_title(case)
             ax.set_title(f"{name}: {algorithm}")
@@ -86,7 +79,7 @@ def seed_figure(runs: pd.DataFrame, main_factor: float, exit_mach_target: float
                        label=f"paper after ({PAPER_EXIT_MACH_AFTER[case]:.2f})")
             ax.axhline(PAPER_EXIT_MACH_BEFORE, color=STAGE_STYLES["before"]["color"], ls=":",
                        lw=1, label=f"paper before ({PAPER_EXIT_MACH_BEFORE:.2f})")
-            _target_line(ax, exit_mach_target)
+            target_line(ax, exit_mach_target)
             ax.set_xticks(seeds)
             ax.set_xlim(*span)
             ax.set_xlabel("seed")
@@ -127,19 +120,19 @@ def model_error_figure(runs: pd.DataFrame, main_factor: float, exit_mach_target:
             ax.plot(optimum.index, optimum, color=STAGE_STYLES["optimum"]["color"],
                     ls=STAGE_STYLES["optimum"]["ls"], marker="s", ms=4,
                     label=STAGE_STYLES["optimum"]["label"])
-            for case in sweeps.CASES:
+            for case in CASE_KEYS:
                 rows = runs[runs["case"] == case]
                 if not rows.empty:
                     _errorbars(ax, rows, f"after_{value}", CASE_OFFSETS[case] * step,
                                color=CASE_COLOURS[case], label=f"after {case_title(case)[0]}")
             ax.axvline(main_factor, color="0.7", lw=0.8)
             ax.set_xlabel(r"model error $\beta_{actual} / \beta_{nominal}$")
-        for case in sweeps.CASES:
+        for case in CASE_KEYS:
             mach_ax.plot(main_factor, PAPER_EXIT_MACH_AFTER[case], "*", ms=9, mfc="none",
                          color=CASE_COLOURS[case])
         mach_ax.plot(main_factor, PAPER_EXIT_MACH_BEFORE, "*", ms=9, mfc="none",
                      color=STAGE_STYLES["before"]["color"], label="paper (stars)")
-        _target_line(mach_ax, exit_mach_target)
+        target_line(mach_ax, exit_mach_target)
         mach_ax.set_ylabel("exit Mach at the report point")
         cost_ax.set_ylabel("9-point mean cost J (Eq. 3)")
         mach_ax.set_title("(a) exit Mach; mean $\\pm$ 1 sd over seeds")
@@ -215,13 +208,13 @@ def q_band_figure(case: str, verification: dict[int, pd.DataFrame], improvements
 
 
 OUTPUTS = {"seeds": "exit_mach_seeds.png", "model_error": "exit_mach_model_error.png",
-           **{f"q_band_{case}": f"q_band_{case}.png" for case in sweeps.CASES}}
+           **{f"q_band_{case}": f"q_band_{case}.png" for case in CASE_KEYS}}
 """The stage's outputs: name -> file name under --out-dir."""
 
 
 def write_figures(runs: pd.DataFrame, main_factor: float, exit_mach_target: float,
                   paths: dict[str, Path]) -> list[Path]:
-    """All sweep figures from :func:`mhd_repro.analysis.sweeps.collect`'s table, to ``paths``
+    """All sweep figures from :func:`mhd_repro.analysis.runs.collect`'s table, to ``paths``
     (:data:`OUTPUTS`' names).
 
     The Q bands read each run's ``verification.csv`` and ``metrics.json`` from its
@@ -231,7 +224,7 @@ def write_figures(runs: pd.DataFrame, main_factor: float, exit_mach_target: floa
                save(model_error_figure(runs, main_factor, exit_mach_target),
                     paths["model_error"])]
     here = runs[np.isclose(runs["recombination_factor"], main_factor)]
-    for case in sweeps.CASES:
+    for case in CASE_KEYS:
         rows = here[here["case"] == case]
         verification = {int(r.seed): read_verification(r.run_dir) for r in rows.itertuples()}
         steps = [s for r in rows.itertuples() for s in improvement_steps(r.run_dir)]
