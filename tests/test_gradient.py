@@ -142,3 +142,17 @@ def test_choked_gradient_includes_the_moving_choke(nominal):
     np.testing.assert_allclose(result.gradient[0, groups], fd, rtol=1e-4)
     # groups downstream of the choke do not act on the flow
     assert np.all(result.gradient[0, 75:] == 0.0)
+
+
+def test_a_pass_longer_than_the_step_record_raises(nominal):
+    # The forward sweep stops where the record is full (the OVERFLOW step count) instead
+    # of writing past it; both entry points refuse the pass.
+    kernel = CostGradientKernel(nominal)
+    capacity = 10
+    kernel._ys, kernel._hs = np.empty((1, capacity, 5)), np.empty((1, capacity))
+    kernel._gs = np.empty((1, capacity), np.int64)
+    inlet = nominal.inlet(30.0, 8.0)
+    with pytest.raises(RuntimeError, match="more than"):
+        kernel.single(inlet[0], np.full(100, 11.0))
+    with pytest.raises(RuntimeError, match="more than"):
+        kernel(inlet, np.full((1, 100), 11.0))

@@ -44,6 +44,22 @@ from .plant import Plant
 MAX_STEPS = 60_000
 """Steps recorded per pass; the plant takes ~1,000-6,000 (more only near choking)."""
 
+# Layout of cost_par (``CostGradientKernel.cost_par``): the weights p1 and r2 of Eq. 3,
+# the exit Mach target M_e and the channel length L.
+P1, MACH_TARGET, R2, CHANNEL = range(4)
+
+# Layout of a pass's row of ``out``, the results ``_pass_gradient`` writes besides dJ/dj_b.
+OUT_COST, OUT_MACH, OUT_CHOKED, OUT_X_CHOKE, OUT_STEPS = range(5)
+OUT_SIZE = 5
+OVERFLOW = -1
+"""out[OUT_STEPS] (and ``_forward_sweep``'s step count) of a pass that needs more than
+``MAX_STEPS`` steps: the record overflowed, nothing else was computed."""
+
+COMPLEX_STEP = 1e-30
+"""Imaginary step length for dPhi/dh at the choke (exact to rounding: no subtraction)."""
+INVERSE_COMPLEX_STEP = 1e30
+"""1 / COMPLEX_STEP as a literal (the division rounds to another float)."""
+
 
 @numba.njit(cache=True, fastmath=FASTMATH)
 def rhs_vjp(rho, v, P, n, j, beta, c, a_rho, a_v, a_P, a_n, a_J):
@@ -149,27 +165,29 @@ def _rk4_vjp(y, j, beta, c, h, lam):
     return lam_start, g1[4] + g2[4] + g3[4] + g4[4]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, nogil=True)
-def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
-    """Cost, exit Mach and dJ/dj_b of one pass; the forward loop is ``kernels.integrate_pass``'s.
+# The pieces of ``_pass_gradient``: inlined into it (numba inline="always"), so the pass
+# still compiles to one function (called, they cost ~1 % more time), with the operations
+# of the single function they were cut from, in its order (its results to the last bit).
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def _forward_sweep(w0, currents, beta, c, ys, hs, gs):
+    """``kernels.integrate_pass``'s loop from the inlet state w0, recording every step.
 
-    cost_par = [p1, M_e, r2, L]; ys (MAX, 5), hs (MAX,), gs (MAX,) are the step record;
-    out receives [J, exit Mach, choked, x_choke, steps] (steps = -1: record overflow).
+    Step s starts from ys[s] (the state y = (rho, v, P, n_e, J integral)), is hs[s] long
+    and lies in group gs[s]; a choking pass's last step is the partial one, to the choke.
+    Returns (exit state, steps, choked, x_choke), exit state at the choke if choked and
+    x_choke NaN if not; steps is ``OVERFLOW`` if the pass needs more steps than the
+    record holds.
     """
-    groups = currents.shape[0]
     capacity = hs.shape[0]
     y = (w0[0], w0[1], w0[2], w0[3], 0.0)
-    choked = False
-    x_choke = np.nan
     n_steps = 0
-    for g in range(groups):
+    for g in range(currents.shape[0]):
         j = currents[g]
         x = 0.0
         length = c[LG]
         while x < length:
             if n_steps == capacity:
-                out[4] = -1.0
-                return
+                return y, OVERFLOW, False, np.nan
             k1 = rhs(y[0], y[1], y[2], y[3], j, beta, c)
             h = group_step(y, k1, j, beta, c, length - x)
             y_new = rk4(y[0], y[1], y[2], y[3], y[4], k1, j, beta, c, h)
@@ -179,53 +197,85 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
             hs[n_steps] = h
             n_steps += 1
             if not flowing(y_new, c):
-                lo, y_new = choke_step(y, k1, j, beta, c, h)
-                hs[n_steps - 1] = lo       # the last step is the partial one to the choke
-                choked = True
-                x_choke = g * length + x + lo
-                y = y_new
-                break
+                h_choke, y_choke = choke_step(y, k1, j, beta, c, h)
+                hs[n_steps - 1] = h_choke
+                return y_choke, n_steps, True, g * length + x + h_choke
             y = y_new
             x = length if h == length - x else x + h
-        if choked:
-            break
-    p1, mach_target, r2, channel = cost_par[0], cost_par[1], cost_par[2], cost_par[3]
+    return y, n_steps, False, np.nan
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def _exit_cost(y, choked, x_choke, c, cost_par):
+    """(J, exit Mach M, M^2) of the exit state y: J = J_int + p1 (M - M_e)^2, plus
+    r2 (L - x_choke) / L if the pass choked."""
     mach2 = y[0] * y[1] * y[1] / (c[GAMMA] * y[2])
     mach = np.sqrt(mach2)
-    cost = y[4] + p1 * (mach - mach_target) ** 2
+    cost = y[4] + cost_par[P1] * (mach - cost_par[MACH_TARGET]) ** 2
     if choked:
-        cost += r2 * (channel - x_choke) / channel
-    out[0] = cost
-    out[1] = mach
-    out[2] = 1.0 if choked else 0.0
-    out[3] = x_choke
-    out[4] = n_steps
-    # adjoint of the exit terms: d/dy p1 (M - M_e)^2, M = v sqrt(rho / (gamma P))
-    dm = 2.0 * p1 * (mach - mach_target) * mach
-    lam = (dm / (2.0 * y[0]), dm / y[1], -dm / (2.0 * y[2]), 0.0, 1.0)
-    for g in range(groups):
+        cost += cost_par[R2] * (cost_par[CHANNEL] - x_choke) / cost_par[CHANNEL]
+    return cost, mach, mach2
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def _exit_adjoint(y, mach, cost_par):
+    """lambda = dJ/dy at the exit state y: the exit term p1 (M - M_e)^2 with
+    M = v sqrt(rho / (gamma P)), and 1 for the cost integral J_int."""
+    dm = 2.0 * cost_par[P1] * (mach - cost_par[MACH_TARGET]) * mach
+    return (dm / (2.0 * y[0]), dm / y[1], -dm / (2.0 * y[2]), 0.0, 1.0)
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def _through_choke(y_s, j, beta, c, h_c, lam, y_choke, mach2, cost_par):
+    """The adjoint lam of the choke state, moved onto the end of the last (partial) step
+    from y_s, whose length h_c depends on y_s and j_b: h_c solves M^2(Phi(y_s, j, h_c)) =
+    M_choke^2, so dJ/dtheta = (lam - sc grad M^2)^T dPhi/dtheta with
+    sc = (lam^T dPhi/dh - r2 / L) / (grad M^2 . dPhi/dh); dPhi/dh by a complex step of
+    ``kernels.rk4``, grad M^2 at the choke state (M^2 = mach2 there).
+    """
+    k1 = rhs(y_s[0], y_s[1], y_s[2], y_s[3], j, beta, c)
+    dy = rk4(y_s[0], y_s[1], y_s[2], y_s[3], y_s[4], k1, j, beta, c,
+             complex(h_c, COMPLEX_STEP))
+    dphi = (dy[0].imag * INVERSE_COMPLEX_STEP, dy[1].imag * INVERSE_COMPLEX_STEP,
+            dy[2].imag * INVERSE_COMPLEX_STEP, dy[3].imag * INVERSE_COMPLEX_STEP,
+            dy[4].imag * INVERSE_COMPLEX_STEP)
+    gm = (mach2 / y_choke[0], 2.0 * mach2 / y_choke[1], -mach2 / y_choke[2])
+    gm_dphi = gm[0] * dphi[0] + gm[1] * dphi[1] + gm[2] * dphi[2]
+    lam_dphi = (lam[0] * dphi[0] + lam[1] * dphi[1] + lam[2] * dphi[2]
+                + lam[3] * dphi[3] + lam[4] * dphi[4])
+    sc = (lam_dphi - cost_par[R2] / cost_par[CHANNEL]) / gm_dphi
+    return (lam[0] - sc * gm[0], lam[1] - sc * gm[1], lam[2] - sc * gm[2], lam[3], lam[4])
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, nogil=True)
+def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
+    """Cost, exit Mach and dJ/dj_b of one pass (into grad, (groups,)).
+
+    cost_par is laid out as (P1, MACH_TARGET, R2, CHANNEL); ys (MAX, 5), hs (MAX,), gs
+    (MAX,) receive the step record (``_forward_sweep``); out (OUT_SIZE,) receives J, exit
+    Mach, choked (1.0 or 0.0), x_choke and the steps at OUT_COST ... OUT_STEPS, or only
+    out[OUT_STEPS] = OVERFLOW if the record overflows (grad is then left as it was).
+    """
+    y_exit, steps, choked, x_choke = _forward_sweep(w0, currents, beta, c, ys, hs, gs)
+    if steps == OVERFLOW:
+        out[OUT_STEPS] = OVERFLOW
+        return
+    cost, mach, mach2 = _exit_cost(y_exit, choked, x_choke, c, cost_par)
+    out[OUT_COST] = cost
+    out[OUT_MACH] = mach
+    out[OUT_CHOKED] = 1.0 if choked else 0.0
+    out[OUT_X_CHOKE] = x_choke
+    out[OUT_STEPS] = steps
+    # backward sweep: lam = dJ/dy carried from the exit to the inlet, step by step
+    lam = _exit_adjoint(y_exit, mach, cost_par)
+    for g in range(currents.shape[0]):
         grad[g] = 0.0
-    for s in range(n_steps - 1, -1, -1):
+    for s in range(steps - 1, -1, -1):
         y_s = (ys[s, 0], ys[s, 1], ys[s, 2], ys[s, 3], ys[s, 4])
         j = currents[gs[s]]
-        h = hs[s]
-        if choked and s == n_steps - 1:
-            # h_c(y_s, j) solves M^2(Phi(y_s, j, h_c)) = M_choke^2, so
-            # dJ/dtheta = (lam - sc grad M^2)^T dPhi/dtheta with
-            # sc = (lam^T dPhi/dh - r2 / L) / (grad M^2 . dPhi/dh)
-            k1 = rhs(y_s[0], y_s[1], y_s[2], y_s[3], j, beta, c)
-            dy = rk4(y_s[0], y_s[1], y_s[2], y_s[3], y_s[4], k1, j, beta, c,
-                      complex(h, 1e-30))
-            dphi = (dy[0].imag * 1e30, dy[1].imag * 1e30, dy[2].imag * 1e30,
-                    dy[3].imag * 1e30, dy[4].imag * 1e30)
-            gm = (mach2 / y[0], 2.0 * mach2 / y[1], -mach2 / y[2])
-            gm_dphi = gm[0] * dphi[0] + gm[1] * dphi[1] + gm[2] * dphi[2]
-            lam_dphi = (lam[0] * dphi[0] + lam[1] * dphi[1] + lam[2] * dphi[2]
-                        + lam[3] * dphi[3] + lam[4] * dphi[4])
-            sc = (lam_dphi - r2 / channel) / gm_dphi
-            lam = (lam[0] - sc * gm[0], lam[1] - sc * gm[1], lam[2] - sc * gm[2],
-                   lam[3], lam[4])
-        lam, dj = _rk4_vjp(y_s, j, beta, c, h, lam)
+        if choked and s == steps - 1:
+            lam = _through_choke(y_s, j, beta, c, hs[s], lam, y_exit, mach2, cost_par)
+        lam, dj = _rk4_vjp(y_s, j, beta, c, hs[s], lam)
         grad[gs[s]] += dj
 
 
@@ -287,13 +337,13 @@ class CostGradientKernel:
         """
         currents = np.ascontiguousarray(self.plant.clip_currents(currents))
         grad = np.empty(len(currents))
-        out = np.empty(5)
+        out = np.empty(OUT_SIZE)
         _pass_gradient(np.ascontiguousarray(inlet, float), currents, self.plant.beta,
                        self.plant.constants, self.cost_par, self._ys[0], self._hs[0],
                        self._gs[0], grad, out)
-        if out[4] < 0:
+        if out[OUT_STEPS] == OVERFLOW:
             raise RuntimeError(f"pass needs more than {MAX_STEPS} RK4 steps")
-        return float(out[0]), grad
+        return float(out[OUT_COST]), grad
 
     def step_record(self, row: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """(h (steps,) m, group (steps,)) of the last call's pass ``row``: the frozen
@@ -308,13 +358,13 @@ class CostGradientKernel:
         if batch > self.batch or inlet.shape != (batch, 4):
             raise ValueError(f"need inlet ({batch}, 4) and at most {self.batch} passes")
         grad = np.empty(currents.shape)
-        out = np.empty((batch, 5))
+        out = np.empty((batch, OUT_SIZE))
         _batch_gradient(inlet, currents, self.plant.beta, self.plant.constants,
                         self.cost_par, self._ys, self._hs, self._gs, grad, out)
-        if np.any(out[:, 4] < 0):
+        if np.any(out[:, OUT_STEPS] == OVERFLOW):
             raise RuntimeError(f"a pass needs more than {MAX_STEPS} RK4 steps")
-        return CostGradient(out[:, 0], grad, out[:, 1], out[:, 2] > 0.5, out[:, 3],
-                            out[:, 4].astype(np.int64))
+        return CostGradient(out[:, OUT_COST], grad, out[:, OUT_MACH], out[:, OUT_CHOKED] > 0.5,
+                            out[:, OUT_X_CHOKE], out[:, OUT_STEPS].astype(np.int64))
 
 
 def cost_gradient(plant: Plant, inlet: np.ndarray, currents: np.ndarray) -> CostGradient:
