@@ -21,7 +21,8 @@ from .config import ConfigError
 PROG = "mhd-repro"
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("mhd_repro.physics.simulate", "one pass through the channel at a flight condition"),
+    "simulate": ("mhd_repro.physics.simulate",
+                 "one pass through the channel at a flight condition"),
     "validate": ("mhd_repro.physics.validation",
                  "plant validation: the batched plant against the solve_ivp reference"),
     "bench": ("mhd_repro.bench", "time the batched plant (passes per second)"),
@@ -37,7 +38,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                        "9-point cost against passes: Cases 1-3 and the baselines"),
     "sweep-tables": ("mhd_repro.analysis.sweeps", "tables of a seed x model-error sweep"),
     "seed-statistics": ("mhd_repro.analysis.seeds", "the results table over the config's seeds"),
-    "claims": ("mhd_repro.analysis.claims", "the paper's qualitative claims (Sec. VI), measured over seeds"),
+    "claims": ("mhd_repro.analysis.claims",
+               "the paper's qualitative claims (Sec. VI), measured over seeds"),
     "plot-learning": ("mhd_repro.plots.learning",
                       "learning curves of the three cases over the config's seeds"),
     "plot-sweeps": ("mhd_repro.plots.sweeps", "figures of a seed x model-error sweep"),

@@ -411,7 +411,7 @@ def _baselines(data: dict[str, Any]) -> Baselines:
                               "spsa": _build(Spsa, data["spsa"])})
 
 
-def validate(data: dict[str, Any]) -> None:
+def check(data: dict[str, Any]) -> None:
     """Raise ConfigError naming the offending key if ``data`` breaks the schema."""
     schema = yaml.safe_load(SCHEMA.read_text())
     error = jsonschema.exceptions.best_match(
@@ -487,7 +487,7 @@ def _write_read_sections(path: str) -> None:
 def from_mapping(data: dict[str, Any]) -> Config:
     """Validate a config mapping (as Snakemake's ``config``) and type it."""
     data = dict(data)       # a plain copy: typing it reads every section, and means none
-    validate(data)
+    check(data)
     fields = dict(
         seed=data["seed"],
         channel=_build(Channel, data["channel"]),

@@ -49,13 +49,29 @@ def _sigmoid_numpy(a: np.ndarray) -> np.ndarray:
 
 
 class _Elementwise(torch.autograd.Function):
-    """An element-wise function computed by ``numpy_function`` (subclasses set it)."""
+    """An element-wise function computed by ``numpy_function``; its backward is
+    ``derivative(grad, saved)``, with ``saved`` the output (``saves_output``) or the input.
+    Subclasses set the three."""
 
     numpy_function = None
+    saves_output = True
+
+    @staticmethod
+    def derivative(grad: torch.Tensor, saved: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
 
     @classmethod
     def forward(cls, x):
         return _numpy_unary(cls.numpy_function, x)
+
+    @classmethod
+    def setup_context(cls, ctx, inputs, output):
+        ctx.save_for_backward(output if cls.saves_output else inputs[0])
+
+    @classmethod
+    def backward(cls, ctx, grad):
+        saved, = ctx.saved_tensors
+        return cls.derivative(grad, saved)
 
     @classmethod
     def vmap(cls, info, in_dims, x):
@@ -64,54 +80,23 @@ class _Elementwise(torch.autograd.Function):
 
 class _Exp(_Elementwise):
     numpy_function = np.exp
-
-    @staticmethod
-    def setup_context(ctx, inputs, output):
-        ctx.save_for_backward(output)
-
-    @staticmethod
-    def backward(ctx, grad):
-        y, = ctx.saved_tensors
-        return grad * y
+    derivative = staticmethod(lambda grad, y: grad * y)          # d e^x = e^x
 
 
 class _Log(_Elementwise):
     numpy_function = np.log
-
-    @staticmethod
-    def setup_context(ctx, inputs, output):
-        ctx.save_for_backward(inputs[0])
-
-    @staticmethod
-    def backward(ctx, grad):
-        x, = ctx.saved_tensors
-        return grad / x
+    saves_output = False
+    derivative = staticmethod(lambda grad, x: grad / x)          # d log x = 1 / x
 
 
 class _Sqrt(_Elementwise):
     numpy_function = np.sqrt
-
-    @staticmethod
-    def setup_context(ctx, inputs, output):
-        ctx.save_for_backward(output)
-
-    @staticmethod
-    def backward(ctx, grad):
-        y, = ctx.saved_tensors
-        return grad / (2 * y)
+    derivative = staticmethod(lambda grad, y: grad / (2 * y))    # d sqrt x = 1 / (2 sqrt x)
 
 
 class _Sigmoid(_Elementwise):
     numpy_function = _sigmoid_numpy
-
-    @staticmethod
-    def setup_context(ctx, inputs, output):
-        ctx.save_for_backward(output)
-
-    @staticmethod
-    def backward(ctx, grad):
-        y, = ctx.saved_tensors
-        return grad * (1 - y) * y
+    derivative = staticmethod(lambda grad, y: grad * (1 - y) * y)   # d s = s (1 - s)
 
 
 def exp(x: torch.Tensor) -> torch.Tensor:

@@ -226,7 +226,7 @@ def profile_data(config: Config, groups: int = PROFILE_GROUPS) -> dict:
             "conductivity": kernels.conductivity(w[..., 0], w[..., 3], plant.constants)}
 
 
-def validate(config: Config) -> tuple[dict, dict]:
+def validate_plant(config: Config) -> tuple[dict, dict]:
     """Run the whole stage; returns (metrics for the JSON, data for the figure).
 
     draw the grid (uniform and random profiles at every altitude x Mach)
@@ -336,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the stage; exit status 1 if the plant misses a tolerance or a choke flag."""
     start = time.perf_counter()
     config = load_config(args.config, args.overrides)
-    metrics, figure_data = validate(config)
+    metrics, figure_data = validate_plant(config)
     for path in (args.json_out, args.figure_data):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json_out).write_text(json.dumps(metrics, indent=2) + "\n")
