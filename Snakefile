@@ -32,7 +32,7 @@ rule all:
         rules.plant_validation.output.metrics,
         rules.optimum.output.metrics,
         rules.q_init.output.metrics,
-        expand(rules.online.output.metrics, case=CASES),
+        expand(rules.online.output.metrics, case=CASE_KEYS),
         FIGURES,
         TABLES,
         rules.seed_statistics.output,

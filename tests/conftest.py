@@ -47,6 +47,20 @@ def small_config(**sections):
 
 
 @pytest.fixture(scope="session")
+def tiny_native(tmp_path_factory):
+    """The shrunken chain of every stage (``tiny_chain.py``), run natively once for the
+    session, each stage recording the config sections it reads: (results dir, dir of the
+    section logs). Shared by tests/test_config_sections.py and tests/test_portability.py."""
+    import tiny_chain
+
+    root = tmp_path_factory.mktemp("tiny_native")
+    out = root / "native"
+    tiny_chain.run_chain(out, tiny_chain.base_env(root / "numba_native"), workers=2,
+                         section_logs=root / "sections")
+    return out, root / "sections"
+
+
+@pytest.fixture(scope="session")
 def small_offline(tmp_path_factory):
     """A small off-line design and its Q networks: (config, design.pt, q_networks.pt)."""
     from mhd_repro.design import offline, qinit

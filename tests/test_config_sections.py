@@ -20,9 +20,10 @@ import tiny_chain
 from mhd_repro.code_inputs import declared_sections
 from mhd_repro.config import SECTION_LOG
 
-ENTRY = {"validate": "physics.validation", "optimum": "design.optimum", "offline": "design.offline",
-         "qinit": "design.qinit", "online": "online.stage", "baseline": "baselines.stage",
-         "plot-online": "plots.online", "plot-offline": "plots.offline", "tables": "analysis.tables"}
+ENTRY = {"validate": "physics.validation", "optimum": "design.optimum",
+         "offline": "design.offline", "qinit": "design.qinit", "online": "online.stage",
+         "baseline": "baselines.stage", "plot-online": "plots.online",
+         "plot-offline": "plots.offline", "tables": "analysis.tables"}
 """Sub-command -> the stage module whose CONFIG_SECTIONS its rule tracks."""
 
 
@@ -33,33 +34,32 @@ def read_sections(log: Path) -> set[str]:
 
 
 @pytest.fixture(scope="module")
-def sections_read(tmp_path_factory) -> dict[str, set[str]]:
-    """Stage name -> the sections it read, on the shrunken chain."""
+def sections_read(tmp_path_factory, tiny_native) -> dict[str, set[str]]:
+    """Stage name -> the sections it read: every stage of the session's shrunken chain
+    (conftest.py), then the figures and tables that read the config, on its results."""
+    chain, logs = tiny_native
     out = tmp_path_factory.mktemp("sections")
     config = tiny_chain.write_config(out / "config.yaml")
     env = {**os.environ, "PYTHONPATH": str(tiny_chain.ROOT / "src"), "NUMBA_NUM_THREADS": "1"}
-    online = out / "online"
+    online = chain / "online"
     extra = [
         ("plot-online", ["plot-online", "profiles", "--metrics",
                          online / "simultaneous" / "metrics.json", "--out", out / "p.png"]),
         ("plot-offline", ["plot-offline", "--design-metrics",
-                          out / "offline" / "design_metrics.json",
-                          "--optimum", out / "optimum" / "optimum.json", "--out", out / "o.png"]),
+                          chain / "offline" / "design_metrics.json",
+                          "--optimum", chain / "optimum" / "optimum.json", "--out", out / "o.png"]),
         ("tables", ["tables", *[a for case in tiny_chain.CASES
                                 for a in (f"--{case}", online / case / "metrics.json")],
-                    "--optimum", out / "optimum" / "optimum.json", "--out-dir", out / "tables"]),
+                    "--optimum", chain / "optimum" / "optimum.json", "--out-dir", out / "tables"]),
     ]
-    read = {}
-    for name, args, *_ in [*tiny_chain.stages(out), *extra]:
-        log = out / "sections" / f"{name}.txt"
-        log.parent.mkdir(exist_ok=True)
+    for name, args in extra:
         done = subprocess.run([sys.executable, "-m", "mhd_repro", *map(str, args),
                                "--config", str(config)], cwd=tiny_chain.ROOT,
-                              env={**env, SECTION_LOG: str(log)}, capture_output=True,
-                              text=True, timeout=900)
+                              env={**env, SECTION_LOG: str(logs / f"{name}.txt")},
+                              capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, f"{name}: {done.stderr[-3000:]}"
-        read[(name, args[0])] = read_sections(log)
-    return read
+    return {(name, args[0]): read_sections(logs / f"{name}.txt")
+            for name, args, *_ in [*tiny_chain.stages(chain), *extra]}
 
 
 def test_every_stage_reads_only_the_sections_its_rule_tracks(sections_read):

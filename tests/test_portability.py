@@ -35,13 +35,14 @@ pytestmark = pytest.mark.skipif(skip_reason() is not None, reason=skip_reason() 
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, tiny_native):
     """(native, native with numba compiled for the emulated CPU, emulated) result dirs and
-    the emulated CPU's numba target."""
+    the emulated CPU's numba target. The native run is the session's (conftest.py), which
+    also recorded the sections each stage read."""
     root = tmp_path_factory.mktemp("portability")
     target = tiny_chain.emulated_numba_target()
-    native, haswell, emulated = root / "native", root / "native_haswell", root / "emulated"
-    tiny_chain.run_chain(native, tiny_chain.base_env(root / "numba_native"), workers=2)
+    native, _ = tiny_native
+    haswell, emulated = root / "native_haswell", root / "emulated"
     env = tiny_chain.base_env(root / "numba_haswell", target)
     tiny_chain.run_chain(haswell, env, workers=2)
     tiny_chain.run_chain(emulated, env, tiny_chain.emulator_prefix(), workers=2)

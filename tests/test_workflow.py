@@ -34,23 +34,7 @@ def clone(dest: Path) -> Path:
     return dest
 
 
-def snakemake(root: Path, *args: str) -> str:
-    env = {**os.environ, "PYTHONPATH": str(root / "src")}
-    done = subprocess.run(["snakemake", *args], cwd=root, env=env, capture_output=True,
-                          text=True)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return done.stdout
-
-
-def planned(root: Path, *targets: str, force: bool = False) -> dict[str, int]:
-    """Jobs a dry run would run: rule -> count (the 'all' rule left out)."""
-    out = snakemake(root, *targets, "--dry-run", *(["--forceall"] if force else []),
-                    "--quiet", "rules")
-    if "Nothing to be done" in out:
-        return {}
-    stats = out[out.index("Job stats:"):]
-    jobs = dict(re.findall(r"^(\w+)\s+(\d+)$", stats.split("total")[0], flags=re.M))
-    return {rule: int(n) for rule, n in jobs.items() if rule != "all"}
+snakemake, planned = workflow_run.snakemake, workflow_run.planned
 
 
 @pytest.fixture(scope="module")
@@ -126,9 +110,7 @@ def edit(path: Path) -> str:
                           "figure_offline_design": 1}),           # plots/offline.py import it
     ("plots/style.py", ALL_FIGURES),
     ("plots/learning.py", {"figure_learning_curves": 1}),
-    ("seeds.py", {"seed_statistics": 1}),
-    ("tables.py", {"tables": 1, "seed_statistics": 1, "figure_learning_curves": 1,
-                   "claims": 1}),
+    ("analysis/seeds.py", {"seed_statistics": 1}),
 ])
 def test_editing_a_plotting_module_reruns_only_its_figures(built_clone, module, expected):
     path = built_clone / "src" / "mhd_repro" / module
@@ -146,7 +128,7 @@ def test_touching_a_module_reruns_nothing(built_clone):
 
 
 def test_editing_the_plant_reruns_the_stages_and_every_figure(built_clone):
-    path = built_clone / "src" / "mhd_repro" / "plant.py"
+    path = built_clone / "src" / "mhd_repro" / "physics" / "plant.py"
     original = edit(path)
     try:
         jobs = planned(built_clone, "all")

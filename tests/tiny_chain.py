@@ -160,10 +160,13 @@ def emulated_numba_target() -> dict:
 
 
 def run_chain(out: Path, env: dict, prefix: list[str] = (), workers: int = 1,
-              names: list[str] | None = None, timeout: float = 1800) -> dict[str, float]:
+              names: list[str] | None = None, timeout: float = 1800,
+              section_logs: Path | None = None) -> dict[str, float]:
     """Every stage (or those ``names``) into ``out``, ``workers`` at a time as their inputs
     are ready; returns each stage's wall time, s. Raises RuntimeError with the log of a
-    stage that failed."""
+    stage that failed. With ``section_logs``, each stage records the config sections it
+    reads in ``section_logs/<stage>.txt`` (``MHD_REPRO_SECTION_LOG``, which changes no
+    result: tests/test_portability.py compares such a run with an emulated one without)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     config = write_config(out / "config.yaml")
@@ -171,8 +174,12 @@ def run_chain(out: Path, env: dict, prefix: list[str] = (), workers: int = 1,
 
     def run(name: str, args: list[str]) -> float:
         start = time.perf_counter()
+        stage_env = env
+        if section_logs is not None:
+            section_logs.mkdir(parents=True, exist_ok=True)
+            stage_env = {**env, "MHD_REPRO_SECTION_LOG": str(section_logs / f"{name}.txt")}
         done = subprocess.run([*prefix, sys.executable, "-m", "mhd_repro", *map(str, args),
-                               "--config", str(config)], cwd=ROOT, env=env,
+                               "--config", str(config)], cwd=ROOT, env=stage_env,
                               capture_output=True, text=True, timeout=timeout)
         (out / "logs" / f"{name}.log").write_text(done.stdout + done.stderr)
         if done.returncode != 0:
@@ -198,7 +205,7 @@ def run_chain(out: Path, env: dict, prefix: list[str] = (), workers: int = 1,
 # --- comparison ---------------------------------------------------------------------------
 def outputs(out: Path) -> list[Path]:
     """Every result file the stages wrote under ``out`` (relative), logs and config aside."""
-    skip = {"logs", "numba_cache"}
+    skip = {"logs", "numba_cache", "sections"}
     return sorted(p.relative_to(out) for p in out.rglob("*")
                   if p.is_file() and p.relative_to(out).parts[0] not in skip
                   and p.name not in {"config.yaml", "times.json"})

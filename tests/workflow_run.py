@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -93,6 +94,29 @@ def snapshot(repo: Path, dest: Path) -> str:
     _git(dest, "-c", "user.name=fresh run", "-c", "user.email=fresh@run", "commit", "-q",
          "--allow-empty", "-m", "the working tree under test")
     return tree
+
+
+def snakemake(root: Path, *args: str) -> str:
+    """``snakemake ARGS`` in the copy ``root``, its own ``src`` first on PYTHONPATH; its
+    stdout (the output of a failure in the assertion message)."""
+    env = {**os.environ, "PYTHONPATH": str(root / "src")}
+    done = subprocess.run(["snakemake", *args], cwd=root, env=env, capture_output=True,
+                          text=True)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout
+
+
+def planned(root: Path, *targets: str, force: bool = False,
+            aggregates: tuple[str, ...] = ("all",)) -> dict[str, int]:
+    """The jobs a dry run of ``targets`` would run in ``root``: rule -> count, the rules
+    that only collect targets (``aggregates``) left out; {} when nothing is to be done."""
+    out = snakemake(root, *targets, "--dry-run", *(["--forceall"] if force else []),
+                    "--quiet", "rules")
+    if "Nothing to be done" in out:
+        return {}
+    stats = out[out.index("Job stats:"):].split("total")[0]
+    return {rule: int(n) for rule, n in re.findall(r"^(\w+)\s+(\d+)$", stats, flags=re.M)
+            if rule not in aggregates}
 
 
 def _run_workflow(root: Path) -> FreshRun:

@@ -4,8 +4,8 @@
 # plots/offline.py the off-line figure, tables.py the tables.
 
 # The paper's figure numbers per case (Sec. VI, src/mhd_repro/cases.py).
-Q_FIGURES = {key: case.q_figure_file for key, case in CASE_INFO.items()}
-PROFILE_FIGURES = {key: case.profile_figure_file for key, case in CASE_INFO.items()}
+Q_FIGURES = {key: case.q_figure_file for key, case in CASES.items()}
+PROFILE_FIGURES = {key: case.profile_figure_file for key, case in CASES.items()}
 CASE_OF_FIGURE = {name: case for figures in (Q_FIGURES, PROFILE_FIGURES)
                   for case, name in figures.items()}
 

@@ -2,11 +2,9 @@
 # update algorithm (Sec. V): simultaneous (Case 1), sequential (Case 2), bootstrapped
 # (Case 3). The three run in parallel under -c2.
 
-CASES = list(CASE_INFO)      # src/mhd_repro/cases.py
-
 
 wildcard_constraints:
-    case="|".join(CASES),
+    case="|".join(CASE_KEYS),
 
 
 rule online:

@@ -69,7 +69,7 @@ use rule online as seed_online with:
         "benchmarks/seeds/seed{seed}/{case}.tsv"
 
 
-SEED_RUNS = [(s, MAIN_FACTOR, c) for s in SEEDS for c in CASES]
+SEED_RUNS = [(s, MAIN_FACTOR, c) for s in SEEDS for c in CASE_KEYS]
 """Every on-line run over the seeds: (seed, factor label, case)."""
 
 

@@ -22,6 +22,6 @@ def sweep_optimum_currents(factor):
     return sweep_optimum(factor).replace("optimum.json", "optimum_currents.csv")
 
 
-SWEEP_RUNS = [(s, f, c) for s in SWEEP_SEEDS for f in SWEEP_FACTORS for c in CASES]
+SWEEP_RUNS = [(s, f, c) for s in SWEEP_SEEDS for f in SWEEP_FACTORS for c in CASE_KEYS]
 """Every on-line run of the sweep: (seed, factor label, case); those at the experiment's
 model error are the seeds' runs of `all` (seeds.smk)."""

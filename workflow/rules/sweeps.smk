@@ -97,7 +97,7 @@ rule sweep_figures:
     output:
         seeds="figures/sweeps/exit_mach_seeds.png",
         model_error="figures/sweeps/exit_mach_model_error.png",
-        **{f"q_band_{case}": f"figures/sweeps/q_band_{case}.png" for case in CASES},
+        **{f"q_band_{case}": f"figures/sweeps/q_band_{case}.png" for case in CASE_KEYS},
     params:
         runs=lambda wildcards: run_arguments(SWEEP_RUNS),
         main_factor=MAIN_FACTOR,
