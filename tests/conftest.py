@@ -61,6 +61,30 @@ def tiny_native(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def touched_clone(tmp_path_factory):
+    """A copy of the working tree (``workflow_run.snapshot``) with every output of ``all
+    baselines sweep`` present and recorded up to date by ``snakemake --touch``: the
+    committed results and figures as they are, empty placeholders for what is not
+    committed (trained networks, the sweep's instances); its dry run has nothing to do.
+    Shared by tests/test_workflow.py and tests/test_dry_run.py, whose tests edit it and
+    put it back as it was."""
+    import workflow_run
+
+    root = tmp_path_factory.mktemp("touched") / "repo"
+    workflow_run.snapshot(workflow_run.REPO, root)
+    targets = ("all", "baselines", "sweep")
+    for line in workflow_run.snakemake(root, *targets, "--summary").splitlines()[1:]:
+        cells = line.split("\t")          # output_file, date, rule, log-file(s), status
+        if len(cells) >= 5 and cells[4] == "missing":
+            (root / cells[0]).parent.mkdir(parents=True, exist_ok=True)
+            (root / cells[0]).touch()
+    workflow_run.snakemake(root, *targets, "--touch", "--forceall", "-c1")
+    jobs = workflow_run.planned(root, *targets, aggregates=targets)
+    assert jobs == {}, f"the pristine copy, every output touched, still plans {jobs}"
+    return root
+
+
+@pytest.fixture(scope="session")
 def small_offline(tmp_path_factory):
     """A small off-line design and its Q networks: (config, design.pt, q_networks.pt)."""
     from mhd_repro.design import offline, qinit

@@ -1,11 +1,10 @@
 """Which rules an edit of a module reruns, by dry runs of ``all baselines sweep`` in one
-temporary copy of the working tree (``workflow_run.snapshot``) whose every output is
-marked up to date: the committed results and figures as they are, placeholders for what
-is not committed (trained networks, the sweep's instances), all recorded by ``snakemake
---touch``. A dry run of the pristine copy has nothing to do; then, one module at a time,
-a comment line is appended (Snakemake sees code inputs by their checksum, so it must be a
-real edit), the dry run lists the rules it would run, and the file is put back as it was
-(content and mtime).
+temporary copy of the working tree whose every output is marked up to date (conftest.py's
+``touched_clone``: the committed results and figures as they are, placeholders for what
+is not committed, all recorded by ``snakemake --touch``). A dry run of the pristine copy
+has nothing to do; then, one module at a time, a comment line is appended (Snakemake sees
+code inputs by their checksum, so it must be a real edit), the dry run lists the rules it
+would run, and the file is put back as it was (content and mtime).
 
 What each edit may rerun follows from the code inputs (``code_inputs.py``): a rule
 reruns when its stage module imports the edited one, transitively, and so does every
@@ -106,24 +105,6 @@ def explain(root: Path, module: str, jobs: dict[str, int], unexpected: set[str])
         lines.append(f"  {rule} (x{jobs[rule]}): {why}")
     lines.append(f"all planned jobs: {dict(sorted(jobs.items()))}")
     return "\n".join(lines)
-
-
-@pytest.fixture(scope="module")
-def touched_clone(tmp_path_factory):
-    """A copy of the working tree with every output of ``TARGETS`` present and recorded
-    up to date (missing ones as empty placeholders), its dry run empty."""
-    root = tmp_path_factory.mktemp("dry_run") / "repo"
-    workflow_run.snapshot(REPO, root)
-    for line in snakemake(root, *TARGETS, "--summary").splitlines()[1:]:
-        cells = line.split("\t")          # output_file, date, rule, log-file(s), status
-        if len(cells) >= 5 and cells[4] == "missing":
-            path = cells[0]
-            (root / path).parent.mkdir(parents=True, exist_ok=True)
-            (root / path).touch()
-    snakemake(root, *TARGETS, "--touch", "--forceall", "-c1")
-    jobs = planned(root)
-    assert jobs == {}, f"the pristine copy, every output touched, still plans {jobs}"
-    return root
 
 
 def rerun_by_edit(root: Path, module: str) -> dict[str, int]:

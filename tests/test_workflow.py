@@ -14,9 +14,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
-import synthetic_results as synth
 import workflow_run
 import yaml
+
+from mhd_repro.cases import CASE_KEYS
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURE_RULES = {"figure_q", "figure_profiles", "figure_offline_design", "tables",
@@ -74,29 +75,6 @@ def test_all_runs_every_seed_once(bare_clone):
     assert jobs["optimum"] == 1 and jobs["plant_validation"] == 1
 
 
-@pytest.fixture(scope="module")
-def built_clone(tmp_path_factory):
-    """A clone whose compute outputs are marked up to date (placeholders and synthetic
-    results, recorded with ``--touch``) and whose figure and table rules really ran."""
-    root = clone(tmp_path_factory.mktemp("built") / "repo")
-    summary = snakemake(root, "all", "--summary")
-    outputs = {}
-    for line in summary.splitlines():
-        cells = line.split("\t")
-        if len(cells) >= 3 and cells[0] != "output_file":
-            outputs[cells[0]] = cells[2]
-    compute = [path for path, rule in outputs.items() if rule not in FIGURE_RULES]
-    assert compute, summary
-    for path in compute:
-        (root / path).parent.mkdir(parents=True, exist_ok=True)
-        (root / path).touch()
-    synth.write_results(root, SHIPPED_SEEDS)
-    snakemake(root, *compute, "--touch", "--forceall", "-c1")
-    snakemake(root, "all", "-c2")
-    assert planned(root, "all") == {}
-    return root
-
-
 def edit(path: Path) -> str:
     original = path.read_text()
     path.write_text(original + "\n# an edit\n")
@@ -112,26 +90,26 @@ def edit(path: Path) -> str:
     ("plots/learning.py", {"figure_learning_curves": 1}),
     ("analysis/seeds.py", {"seed_statistics": 1}),
 ])
-def test_editing_a_plotting_module_reruns_only_its_figures(built_clone, module, expected):
-    path = built_clone / "src" / "mhd_repro" / module
+def test_editing_a_plotting_module_reruns_only_its_figures(touched_clone, module, expected):
+    path = touched_clone / "src" / "mhd_repro" / module
     original = edit(path)
     try:
-        assert planned(built_clone, "all") == expected
+        assert planned(touched_clone, "all") == expected
     finally:
         path.write_text(original)
-    assert planned(built_clone, "all") == {}       # same checksum again: nothing to do
+    assert planned(touched_clone, "all") == {}       # same checksum again: nothing to do
 
 
-def test_touching_a_module_reruns_nothing(built_clone):
-    os.utime(built_clone / "src" / "mhd_repro" / "plots" / "online.py")
-    assert planned(built_clone, "all") == {}
+def test_touching_a_module_reruns_nothing(touched_clone):
+    os.utime(touched_clone / "src" / "mhd_repro" / "plots" / "online.py")
+    assert planned(touched_clone, "all") == {}
 
 
-def test_editing_the_plant_reruns_the_stages_and_every_figure(built_clone):
-    path = built_clone / "src" / "mhd_repro" / "physics" / "plant.py"
+def test_editing_the_plant_reruns_the_stages_and_every_figure(touched_clone):
+    path = touched_clone / "src" / "mhd_repro" / "physics" / "plant.py"
     original = edit(path)
     try:
-        jobs = planned(built_clone, "all")
+        jobs = planned(touched_clone, "all")
     finally:
         path.write_text(original)
     assert {"plant_validation", "offline_design", "online", "tables"} <= set(jobs)
@@ -162,10 +140,10 @@ def test_the_readme_redraws_from_committed_results_alone(tmp_path, target):
     assert (root / target).stat().st_size > 0
 
 
-def test_report_builds_with_the_figures_and_captions(built_clone):
-    snakemake(built_clone, "--report", "report.html")
-    html = (built_clone / "report.html").read_text()
-    for case in synth.CASES:      # the captions, rendered per figure from the rule's params
+def test_report_builds_with_the_figures_and_captions(touched_clone):
+    snakemake(touched_clone, "--report", "report.html")
+    html = (touched_clone / "report.html").read_text()
+    for case in CASE_KEYS:      # the captions, rendered per figure from the rule's params
         assert f"Average Q per sensor, {case} case" in html
         assert f"Mach number and e-beam current along the channel, {case} case" in html
     assert "Off-line design against the direct optimum" in html
@@ -202,27 +180,27 @@ READERS = {
     ("verification", lambda data: data["verification"].update(mach=[7.2, 8.0, 8.7])),
     ("envelope", lambda data: data["envelope"].update(mach=[7.2, 8.7])),
 ])
-def test_a_changed_section_reruns_exactly_the_rules_that_read_it(built_clone, section, change):
+def test_a_changed_section_reruns_exactly_the_rules_that_read_it(touched_clone, section, change):
     """The config's seed, verification points and envelope: each change reruns the rules
     whose stages read that section (by the params their stages declare), the seeds'
     instances included, and no other rule by itself (what reruns downstream of them
     reruns because its inputs do). The seed is the main run's: an instance's own seed
     comes from its wildcard."""
-    path = built_clone / "config" / "config.yaml"
+    path = touched_clone / "config" / "config.yaml"
     original = path.read_text()
-    assert params_changed(built_clone) == set()
+    assert params_changed(touched_clone) == set()
     data = yaml.safe_load(original)
     change(data)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     try:
-        assert params_changed(built_clone) == READERS[section]
-        compute = {rule for rule in planned(built_clone, "all") if rule in COMPUTE_RULES}
+        assert params_changed(touched_clone) == READERS[section]
+        compute = {rule for rule in planned(touched_clone, "all") if rule in COMPUTE_RULES}
         # the plant validation reads the seed and the verification points; every design
         # waits for it, so those two rerun the whole chain; the envelope only its readers
         assert compute == (READERS["envelope"] if section == "envelope" else COMPUTE_RULES)
     finally:
         path.write_text(original)
-    assert planned(built_clone, "all") == {}
+    assert planned(touched_clone, "all") == {}
 
 
 def test_reading_the_workflow_writes_nothing(bare_clone):
