@@ -5,6 +5,8 @@ by a stub here; the copy is real."""
 
 import subprocess
 
+import pytest
+
 import workflow_run
 
 
@@ -64,3 +66,22 @@ def test_the_copy_is_the_working_tree_with_its_edits(tmp_path):
     status = subprocess.run(["git", "-C", str(copy), "status", "--porcelain"],
                             capture_output=True, text=True, check=True).stdout
     assert status == ""
+
+
+def test_a_failed_fresh_run_is_not_retried_in_the_session(tmp_path_factory, monkeypatch):
+    """A run that times out fails every test that needs it at once, with its reason,
+    instead of starting another 20-30 minutes for the next test."""
+    calls = []
+
+    def timeout(root):
+        calls.append(root)
+        raise subprocess.TimeoutExpired(["snakemake"], workflow_run.TIMEOUT)
+    monkeypatch.setattr(workflow_run, "_run_workflow", timeout)
+    monkeypatch.setattr(workflow_run, "_RUN", None)
+    monkeypatch.setattr(workflow_run, "_FAILED", None)
+    monkeypatch.delenv(workflow_run.REUSE, raising=False)
+    with pytest.raises(subprocess.TimeoutExpired):
+        workflow_run.fresh_run(tmp_path_factory)
+    with pytest.raises(pytest.fail.Exception, match="failed earlier: .*timed out"):
+        workflow_run.fresh_run(tmp_path_factory)
+    assert len(calls) == 1

@@ -32,8 +32,10 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 REUSE = "MHD_REPRO_FRESH_RUN"
-TIMEOUT = 30 * 60
-"""s; the run itself takes about 14 minutes on 2 cores."""
+TIMEOUT = 60 * 60
+"""s, a guard against a hung run, not a speed check: the run took about 14 minutes on a
+2-core AVX-512 machine, and 20 and 30 minutes (1216 s, 1797 s; the same code, the jobs'
+own times 2323 s and 3449 s) at two hours of one day on a 2-core AMD EPYC."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,8 @@ class FreshRun:
 
 
 _RUN: FreshRun | None = None
+_FAILED: str | None = None
+"""The first line of the session's failed fresh run, if it failed."""
 
 
 def head_commit(repo: Path) -> str:
@@ -147,9 +151,16 @@ def _run_workflow(root: Path) -> FreshRun:
 def fresh_run(tmp_path_factory: pytest.TempPathFactory) -> FreshRun:
     """The session's fresh run (computed on the first call, then reused)."""
     global _RUN
+    global _FAILED
+    if _FAILED is not None:       # one attempt per session: a second would take as long
+        pytest.fail(f"the session's fresh run failed earlier: {_FAILED}")
     if _RUN is None:
         keep = os.environ.get(REUSE)
         base = Path(keep) if keep else tmp_path_factory.mktemp("fresh_run")
         base.mkdir(parents=True, exist_ok=True)
-        _RUN = _run_workflow(base / "repo")
+        try:
+            _RUN = _run_workflow(base / "repo")
+        except (subprocess.TimeoutExpired, pytest.fail.Exception) as err:
+            _FAILED = str(err).splitlines()[0]
+            raise
     return _RUN
