@@ -36,6 +36,7 @@ import types
 import numpy as np
 import torch
 import torch.optim.lbfgs as _torch_lbfgs
+from torch._functorch.utils import unwrap_dead_wrappers as _unwrap_dead_wrappers
 from torch import nn
 
 
@@ -76,6 +77,19 @@ class _Elementwise(torch.autograd.Function):
     @classmethod
     def vmap(cls, info, in_dims, x):
         return cls.apply(x), in_dims[0]
+
+    @classmethod
+    def apply(cls, x):
+        """torch's ``Function.apply`` without its per-call ``inspect.signature``.
+
+        torch binds the call's arguments to ``forward``'s signature on every call to
+        fill in defaults; ``forward`` has one argument and no default, and that binding
+        was 15% of an on-line run. Outside functorch transforms this is what torch then
+        does; inside them (``jacrev``, ``vmap``) torch's own ``apply`` runs.
+        """
+        if torch._C._are_functorch_transforms_active():
+            return super().apply(x)
+        return super(torch.autograd.Function, cls).apply(*_unwrap_dead_wrappers((x,)))
 
 
 class _Exp(_Elementwise):

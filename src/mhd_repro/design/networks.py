@@ -28,8 +28,8 @@ def tensor(x) -> torch.Tensor:
 
 def state_features(w: torch.Tensor) -> torch.Tensor:
     """(batch, 4) w -> (batch, 4) [log rho, v, log P, log n_e]."""
-    return torch.stack([portable.log(w[:, 0]), w[:, 1], portable.log(w[:, 2]),
-                        portable.log(w[:, 3])], 1)
+    logs = portable.log(w[:, [0, 2, 3]])           # one call: element-wise, the same bits
+    return torch.stack([logs[:, 0], w[:, 1], logs[:, 1], logs[:, 2]], 1)
 
 
 def gaussian_basis(groups: int = 25, centres=(0, 6, 12, 18, 24), width: float = 6.0

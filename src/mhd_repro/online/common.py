@@ -84,6 +84,11 @@ class Learner:
     """The LM damping of each Q network, carried from step to step."""
     trajectory: Trajectory = field(init=False)
     """The inlet condition of every time step (drawn on construction)."""
+    inlets: tuple[Trajectory, np.ndarray] | None = field(default=None, init=False)
+    """The trajectory and the inlet state of its every time step (steps, 4): the
+    atmosphere once per trajectory, not once per pass (see :meth:`inlet`)."""
+    point_inlets: np.ndarray = field(init=False)
+    """(9, 4) the inlet states of the verification points."""
     progress: Progress = field(init=False)
     """The stderr progress line, one count per time step."""
     initial: dict | None = field(default=None, init=False)
@@ -109,6 +114,7 @@ class Learner:
         floor = self.config.online.damping_floor
         self.damping = [Damping(mu=1.0, floor=floor) for _ in self.q_networks]
         self.trajectory = trajectory(self.config, self.steps, self.rng)
+        self.point_inlets = self.plant.inlet(*self.config.verification.points())
         self.progress = Progress(range(self.steps), self.steps, f"[{self.name}] step", every=2.0)
 
     def start(self) -> Learner:
@@ -142,7 +148,7 @@ class Learner:
                                                   self.config.exploration, explore)
             offset = offset[None]
         alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
-        episode = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach), 0, offset)
+        episode = rollout(self.plant, self.controllers, self.inlet(self.step), 0, offset)
         exit_mach = float(rollout_exit_mach(episode, self.plant)[0])
         self.flight_log.append({"step": self.step, "altitude_km": float(alt), "mach": float(mach),
                                 "explored_section": explored + 1, "exit_mach": exit_mach,
@@ -151,6 +157,13 @@ class Learner:
         self.step += 1
         self.progress.update(self.step, f"exit Mach {exit_mach:.3f}")
         return episode, explored
+
+    def inlet(self, step: int) -> np.ndarray:
+        """(1, 4) the inlet state of time step ``step`` of the trajectory in force."""
+        if self.inlets is None or self.inlets[0] is not self.trajectory:
+            self.inlets = (self.trajectory, self.plant.inlet(self.trajectory.altitude_km,
+                                                             self.trajectory.mach))
+        return self.inlets[1][step:step + 1]
 
     # -- policy evaluation: semi-batch Levenberg-Marquardt ----------------------------
     def _lm_problem(self, sensor: int, samples: list[Sample]):
@@ -221,8 +234,7 @@ class Learner:
     # -- verification (Eq. 19) on the 9 points of Eq. 20 ------------------------------
     def check_points(self) -> dict:
         """Exit Mach and cost at the 9 points, actual plant, no exploration."""
-        alt, mach = self.config.verification.points()
-        r = rollout(self.plant, self.controllers, self.plant.inlet(alt, mach))
+        r = rollout(self.plant, self.controllers, self.point_inlets)
         exit_mach = rollout_exit_mach(r, self.plant)
         return {"rollout": r, "exit_mach": exit_mach, "cost": r.cost,
                 "report_exit_mach": float(exit_mach[self.config.verification.report_index()]),

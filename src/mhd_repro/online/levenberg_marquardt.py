@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import torch
+import torch.nn.functional as F
 from torch.func import functional_call, jacrev
 
 from .. import portable
@@ -27,8 +28,33 @@ def set_flat_parameters(module: torch.nn.Module, flat: torch.Tensor) -> None:
     torch.nn.utils.vector_to_parameters(flat.detach().clone(), module.parameters())
 
 
+def _mlp_layers(module: torch.nn.Module) -> tuple[torch.nn.Linear, torch.nn.Linear] | None:
+    """The two Linear layers of a ``Linear, portable.Sigmoid, Linear`` network, else None."""
+    layers = list(module.children()) if isinstance(module, torch.nn.Sequential) else []
+    if (len(layers) == 3 and isinstance(layers[0], torch.nn.Linear)
+            and isinstance(layers[1], portable.Sigmoid) and isinstance(layers[2], torch.nn.Linear)):
+        return layers[0], layers[2]
+    return None
+
+
 def functional(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-    """f(flat_weights, x) -> module(x) flattened, differentiable in the weights."""
+    """f(flat_weights, x) -> module(x) flattened, differentiable in the weights.
+
+    The networks' ``Linear, portable.Sigmoid, Linear`` is written out: the same
+    ``F.linear`` calls as ``nn.Linear.forward`` on the same views of the weights (so the
+    same bits, value and gradient), without ``functional_call``'s module swapping, which
+    took a quarter of an LM step. Other modules go through ``functional_call``.
+    """
+    mlp = _mlp_layers(module)
+    if mlp is not None:
+        first, second = mlp
+        shapes = [first.weight.shape, first.bias.shape, second.weight.shape, second.bias.shape]
+        sizes = [s.numel() for s in shapes]
+
+        def mlp_f(flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+            w1, b1, w2, b2 = (t.reshape(s) for t, s in zip(torch.split(flat, sizes), shapes))
+            return F.linear(portable.sigmoid(F.linear(x, w1, b1)), w2, b2).reshape(-1)
+        return mlp_f
     names = [n for n, _ in module.named_parameters()]
     shapes = [p.shape for p in module.parameters()]
     sizes = [p.numel() for p in module.parameters()]
@@ -47,12 +73,10 @@ def jacobian(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], 
     network being evaluated, and ``torch.func.jacrev`` (one reverse pass per sample) spent
     60% of the on-line stage's time on it. Other modules fall back to ``jacrev``.
     """
-    layers = list(module.children()) if isinstance(module, torch.nn.Sequential) else []
-    if not (len(layers) == 3 and isinstance(layers[0], torch.nn.Linear)
-            and isinstance(layers[1], portable.Sigmoid) and isinstance(layers[2], torch.nn.Linear)
-            and layers[2].out_features == 1):
+    mlp = _mlp_layers(module)
+    if mlp is None or mlp[1].out_features != 1:
         return jacrev(functional(module))
-    hidden, inputs = layers[0].out_features, layers[0].in_features
+    hidden, inputs = mlp[0].out_features, mlp[0].in_features
     sizes = [hidden * inputs, hidden, hidden, 1]
 
     def jac(flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
