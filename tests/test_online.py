@@ -13,7 +13,9 @@ from conftest import small_config
 from mhd_repro.design.closed_loop import policy_log_alpha, rollout
 from mhd_repro.config import load_config
 from mhd_repro.online.flight import exploration_offset, trajectory
-from mhd_repro.online.levenberg_marquardt import Damping, flat_parameters, lm_fit
+from mhd_repro.design.networks import QNetwork
+from mhd_repro.online.levenberg_marquardt import (Damping, DampedStep, flat_parameters, jacobian,
+                                                  lm_fit)
 from mhd_repro.online import bootstrapped, sequential, simultaneous
 from mhd_repro.online.common import make_learner, monte_carlo_samples, period_states
 
@@ -28,6 +30,28 @@ def test_lm_matches_scipy_least_squares():
     theta = lm_fit(f, torch.tensor([1.0, -1.0, 0.0], dtype=torch.float64), torch.tensor(x),
                    torch.tensor(y), Damping(mu=1.0, floor=1e-12), 100)
     np.testing.assert_allclose(theta.numpy(), ref.x, atol=1e-7)
+
+
+@pytest.mark.parametrize("samples", [30, 150, 400])
+def test_the_sample_space_step_is_the_weight_space_step(samples):
+    # The push-through identity (J^T J + mu I)^-1 J^T = J^T (J J^T + mu I)^-1 on a Q
+    # network's Jacobian (221 weights) at the damping floor and far above it; auto picks
+    # the sample space only below 221 samples.
+    q = QNetwork(torch.Generator().manual_seed(0))
+    x = torch.randn(samples, 9, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    jac = jacobian(q.net)(flat_parameters(q.net), x)
+    r = torch.randn(samples, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    assert DampedStep(jac, r).sample_space == (samples < jac.shape[1])
+    for mu in (1e-2, 1.0, 1e3):
+        weight = DampedStep(jac, r, sample_space=False)(mu)
+        sample = DampedStep(jac, r, sample_space=True)(mu)
+        direct = torch.linalg.solve(jac.T @ jac + mu * torch.eye(jac.shape[1], dtype=jac.dtype),
+                                    -jac.T @ r)
+        np.testing.assert_allclose(weight.numpy(), direct.numpy(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sample.numpy(), direct.numpy(), rtol=0,
+                                   atol=1e-9 * float(direct.abs().max()))
+    with pytest.raises(ValueError, match="positive"):
+        DampedStep(jac, r)(0.0)
 
 
 def test_schedule_lengths_are_the_papers():

@@ -97,6 +97,32 @@ class Damping:
     ceiling: float = 1e10
 
 
+class DampedStep:
+    """The damped Gauss-Newton step -(J^T J + mu I)^-1 J^T r for any damping mu > 0.
+
+    With fewer samples m than weights p (the semi-batch window: 30 samples, 221 weights)
+    it is solved in sample space, by the push-through identity
+    (J^T J + mu I)^-1 J^T = J^T (J J^T + mu I)^-1: an m x m system instead of p x p, the
+    same step up to rounding (``tests/test_online.py`` compares the two). It was 60% of
+    an on-line run in weight space. With m >= p the weight-space system is the smaller.
+    """
+
+    def __init__(self, jac: torch.Tensor, r: torch.Tensor, sample_space: bool | None = None):
+        self.sample_space = (len(jac) < jac.shape[1]) if sample_space is None else sample_space
+        self.jac = jac
+        if self.sample_space:
+            self.gram, self.rhs = jac @ jac.T, r
+        else:
+            self.gram, self.rhs = jac.T @ jac, jac.T @ r
+        self.eye = torch.eye(len(self.gram), dtype=jac.dtype)
+
+    def __call__(self, mu: float) -> torch.Tensor:
+        if not mu > 0:
+            raise ValueError(f"the LM damping must be positive, got {mu}")
+        solved = torch.linalg.solve(self.gram + mu * self.eye, -self.rhs)
+        return self.jac.T @ solved if self.sample_space else solved
+
+
 def lm_step(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
             damping: Damping, max_tries: int = 8, jac_fn: Callable | None = None
             ) -> tuple[torch.Tensor, bool]:
@@ -109,13 +135,9 @@ def lm_step(f: Callable, theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
     """
     r = f(theta, x) - y
     loss = float(r @ r)
-    jac = (jac_fn or jacrev(f))(theta, x)
-    a = jac.T @ jac
-    g = jac.T @ r
-    eye = torch.eye(len(theta), dtype=theta.dtype)
+    step = DampedStep((jac_fn or jacrev(f))(theta, x), r)
     for _ in range(max_tries):
-        delta = torch.linalg.solve(a + damping.mu * eye, -g)
-        candidate = theta + delta
+        candidate = theta + step(damping.mu)
         r_new = f(candidate, x) - y
         if float(r_new @ r_new) < loss:
             damping.mu = max(damping.mu / 10.0, damping.floor)
