@@ -1,4 +1,6 @@
-"""Benchmark of the batched plant against the solve_ivp reference, in one process.
+"""``mhd-repro bench``: the batched plant against the solve_ivp reference, and the on-line
+learner and the off-line design against their previous implementation
+(``bench_stages.py``), each pair in one process.
 
 Passes are random flight conditions in the envelope with smooth, controller-like current
 profiles (per section, 5 Gaussian bumps with log-uniform heights, as the controllers'
@@ -22,6 +24,7 @@ from .design.networks import gaussian_basis
 from .physics.plant import Plant
 from .physics.reference import reference_pass
 
+PARTS = ("plant", "learner", "design")
 BATCHES = (1, 100, 10_000)
 REFERENCE_PASSES = 5
 """solve_ivp takes ~0.03-0.5 s a pass: a handful gives its rate."""
@@ -155,13 +158,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="solve_ivp passes to time")
     parser.add_argument("--latency-repeats", type=int, default=LATENCY_REPEATS,
                         help="single passes timed for the latency")
+    parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
+                        help="what to time (default: all; the learner and the design take "
+                             "about a minute each, twice: as shipped and as before)")
+    parser.add_argument("--full-design", action="store_true",
+                        help="time the design at the config's settings (minutes) instead "
+                             "of small ones")
+
+
+def format_stages(result: dict) -> str:
+    """The learner's and the design's timings as human-readable lines."""
+    lines = []
+    if "learner" in result:
+        r = result["learner"]
+        lines.append(f"on-line learner (Case 1's loop, synthetic networks, {r['passes']} passes): "
+                     f"{r['passes_per_s']:.1f} passes/s ({r['seconds']:.1f} s) against "
+                     f"{r['previous_passes_per_s']:.1f} passes/s before: x{r['speedup']:.2f}"
+                     f"{'' if r['same_passes'] else ' (the two flew DIFFERENT passes)'}")
+    if "design" in result:
+        r = result["design"]
+        size = "the config's" if r["settings"] == "config" else "a small"
+        lines.append(f"off-line design ({size} settings): {r['seconds']:.1f} s against "
+                     f"{r['previous_seconds']:.1f} s before: x{r['speedup']:.2f}; same bits: "
+                     f"{'yes' if r['same_bits'] else 'NO'}")
+    return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print it; always exit 0 (the goals are reported, not enforced)."""
+    from . import bench_stages
     config = load_config(args.config, args.overrides)
-    result = benchmark(config, batches=tuple(args.batches),
-                       reference_passes=args.reference_passes,
-                       latency_repeats=args.latency_repeats)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    result = {}
+    if "plant" in args.parts:
+        result = benchmark(config, batches=tuple(args.batches),
+                           reference_passes=args.reference_passes,
+                           latency_repeats=args.latency_repeats)
+    if "learner" in args.parts:
+        result["learner"] = bench_stages.learner_benchmark(config)
+    if "design" in args.parts:
+        result["design"] = bench_stages.design_benchmark(config, full=args.full_design)
+    text = "\n".join(part for part in (format_table(result) if "plant" in args.parts else "",
+                                       format_stages(result)) if part)
+    print(json.dumps(result, indent=2) if args.json else text)
     return 0

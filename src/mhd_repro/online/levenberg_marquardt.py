@@ -55,6 +55,13 @@ def functional(module: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor]
             w1, b1, w2, b2 = (t.reshape(s) for t, s in zip(torch.split(flat, sizes), shapes))
             return F.linear(portable.sigmoid(F.linear(x, w1, b1)), w2, b2).reshape(-1)
         return mlp_f
+    return module_functional(module)
+
+
+def module_functional(module: torch.nn.Module
+                      ) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """:func:`functional` for any module, by ``functional_call`` (what the learner used
+    for every network before its MLPs were written out; ``mhd-repro bench`` times both)."""
     names = [n for n, _ in module.named_parameters()]
     shapes = [p.shape for p in module.parameters()]
     sizes = [p.numel() for p in module.parameters()]
