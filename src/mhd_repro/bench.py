@@ -177,8 +177,8 @@ def format_stages(result: dict) -> str:
                      f"{'' if r['same_passes'] else ' (the two flew DIFFERENT passes)'}")
     if "design" in result:
         r = result["design"]
-        size = "the config's" if r["settings"] == "config" else "a small"
-        lines.append(f"off-line design ({size} settings): {r['seconds']:.1f} s against "
+        size = "the config's settings" if r["settings"] == "config" else "small settings"
+        lines.append(f"off-line design ({size}): {r['seconds']:.1f} s against "
                      f"{r['previous_seconds']:.1f} s before: x{r['speedup']:.2f}; same bits: "
                      f"{'yes' if r['same_bits'] else 'NO'}")
     return "\n".join(lines)
