@@ -14,16 +14,18 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..cases import BASELINES, CASES
 from .markdown import to_markdown
 
 STAGES = {
     "validation": "plant validation", "optimum": "optimum",
     "design": "off-line design", "offline_design": "off-line design",
     "qinit": "Q init", "q_init": "Q init",
-    "simultaneous": "Case 1", "sequential": "Case 2", "bootstrapped": "Case 3",
-    "model_based": "model-based baseline", "spsa": "SPSA baseline",
+    **{key: case.name for key, case in CASES.items()},
+    **{key: f"baseline: {label}" for key, label in BASELINES.items()},
 }
-"""A benchmark file's name -> its stage (the main run's and the instances' names differ)."""
+"""A benchmark file's name -> its stage (the main run's and the instances' names differ;
+the cases' and baselines' files are named by their keys)."""
 
 
 def read_jobs(root: Path) -> pd.DataFrame:
