@@ -68,6 +68,6 @@ def test_the_learner_bench_flies_the_same_passes_both_ways():
 
 def test_the_design_bench_gives_the_same_bits_both_ways(capsys):
     config = small_config(**{"offline.states_per_sensor": 60})
-    result = bench_stages.design_benchmark(config.replace(offline=config.offline), full=True)
+    result = bench_stages.design_benchmark(config, full=True)
     assert result["same_bits"] and result["settings"] == "config"
     assert "same bits: yes" in bench.format_stages({"design": result})

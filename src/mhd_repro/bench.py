@@ -197,7 +197,8 @@ def run(args: argparse.Namespace) -> int:
         result["learner"] = bench_stages.learner_benchmark(config)
     if "design" in args.parts:
         result["design"] = bench_stages.design_benchmark(config, full=args.full_design)
-    text = "\n".join(part for part in (format_table(result) if "plant" in args.parts else "",
-                                       format_stages(result)) if part)
-    print(json.dumps(result, indent=2) if args.json else text)
+    text = [format_table(result)] if "plant" in args.parts else []
+    if set(args.parts) & {"learner", "design"}:
+        text.append(format_stages(result))
+    print(json.dumps(result, indent=2) if args.json else "\n".join(text))
     return 0
