@@ -87,6 +87,27 @@ def test_gradients(name, low, high):
     torch.testing.assert_close(g, expected, rtol=1e-12, atol=1e-300)
 
 
+@pytest.mark.parametrize("name, low, high", [("exp", -40, 40), ("log", 1e-6, 1e6),
+                                             ("sqrt", 1e-6, 1e6), ("sigmoid", -40, 40)])
+def test_backward_gives_the_bits_of_torchs_formula(name, low, high):
+    """The backward runs the derivative on numpy arrays (one numba pass for the sigmoid):
+    the bits of the same formula in torch, also for the strided and expanded gradients
+    that ``sum``, ``mean`` and views pass back."""
+    function = getattr(portable, name)
+    x = torch.tensor(RNG.uniform(low, high, (300, 7)), requires_grad=True)
+    y = function(x)
+    saved = y.detach() if name != "log" else x.detach()
+    derivative = {"exp": lambda g, v: g * v, "log": lambda g, v: g / v,
+                  "sqrt": lambda g, v: g / (2 * v), "sigmoid": lambda g, v: g * (1 - v) * v}[name]
+    weights = torch.tensor(RNG.standard_normal((7, 300)))
+    for outer in (lambda v: v.sum(), lambda v: v.mean(), lambda v: (v * weights.T).sum(),
+                  lambda v: (v.T * weights)[:, ::2].sum()):
+        probe = y.detach().requires_grad_(True)
+        g_y, = torch.autograd.grad(outer(probe), probe)
+        g_x, = torch.autograd.grad(outer(function(x)), x)
+        assert torch.equal(g_x, derivative(g_y, saved))
+
+
 def test_function_transforms_work_through_them():
     x = torch.tensor(RNG.uniform(0.5, 2, (5, 3)))
     jac = jacrev(lambda v: portable.sigmoid(portable.log(v)))(x[0])

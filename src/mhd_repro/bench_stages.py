@@ -9,10 +9,12 @@ what the change bought on this machine whatever its load (issue 20).
   binds every call's arguments with ``inspect.signature``);
 - ``functional_call`` for the networks' functional form (``module_functional``);
 - the LM step solved in weight space, a 221 x 221 system per try, not 30 x 30;
-- the atmosphere computed on every pass instead of once per trajectory.
+- the atmosphere computed on every pass instead of once per trajectory;
+- the sigmoid in numpy's four passes (negate, exp, add, divide) instead of one numba
+  pass, and the element-wise derivatives in torch instead of on numpy arrays.
 
-The design uses only the first of these: its two runs must give the same bits (the bench
-says whether they did). The learner's LM step differs in rounding between the two, so
+The design uses the first and the last of these (the same bits either way): its two runs
+must give the same bits (the bench says whether they did). The learner's LM step differs in rounding between the two, so
 its two runs agree to rounding, not to the bit (the bench reports the difference).
 """
 
@@ -45,6 +47,15 @@ def _inlet_per_pass(learner: common.Learner, step: int) -> np.ndarray:
     return learner.plant.inlet(tr.altitude_km[step], tr.mach[step])
 
 
+def _sigmoid_four_passes(a: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-a))
+
+
+def _backward_in_torch(cls, ctx, grad):
+    saved, = ctx.saved_tensors
+    return cls.derivative(grad, saved)
+
+
 @contextlib.contextmanager
 def previous_implementation():
     """The learner and the fits with their earlier code paths (module docstring)."""
@@ -58,6 +69,10 @@ def previous_implementation():
             levenberg_marquardt, "DampedStep",
             functools.partial(levenberg_marquardt.DampedStep, sample_space=False)))
         stack.enter_context(mock.patch.object(common.Learner, "inlet", _inlet_per_pass))
+        stack.enter_context(mock.patch.object(portable._Sigmoid, "numpy_function",
+                                              staticmethod(_sigmoid_four_passes)))
+        stack.enter_context(mock.patch.object(portable._Elementwise, "backward",
+                                              classmethod(_backward_in_torch)))
         yield
 
 
@@ -115,9 +130,14 @@ def learner_benchmark(config: Config) -> dict:
 
 def design_benchmark(config: Config, full: bool = False) -> dict:
     """One off-line design (the shipped settings if ``full``, else ``SMALL_DESIGN``), as
-    shipped and as before; seconds each, the ratio and whether the two gave the same bits."""
+    shipped and as before; seconds each, the ratio and whether the two gave the same bits.
+    A small design runs first, untimed: the first design of a process loads the kernels
+    and warms torch up, and timed first it came out 25% slower than the same code after."""
+    small = config.replace(offline=dataclasses.replace(config.offline, **SMALL_DESIGN))
+    offline.run_design(small.replace(offline=dataclasses.replace(
+        small.offline, fit_iterations=5, design_iterations=5)))
     if not full:
-        config = config.replace(offline=dataclasses.replace(config.offline, **SMALL_DESIGN))
+        config = small
     start = time.perf_counter()
     design = offline.run_design(config)
     seconds = time.perf_counter() - start
