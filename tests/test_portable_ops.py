@@ -108,6 +108,15 @@ def test_backward_gives_the_bits_of_torchs_formula(name, low, high):
         assert torch.equal(g_x, derivative(g_y, saved))
 
 
+def test_the_sigmoid_keeps_other_dtypes_and_their_numpy_bits():
+    x = torch.tensor(RNG.uniform(-40, 40, 500), dtype=torch.float32, requires_grad=True)
+    y = portable.sigmoid(x)
+    a = x.detach().numpy()
+    assert y.dtype == torch.float32 and np.array_equal(y.detach().numpy(), 1 / (1 + np.exp(-a)))
+    y.sum().backward()
+    assert x.grad.dtype == torch.float32
+
+
 def test_function_transforms_work_through_them():
     x = torch.tensor(RNG.uniform(0.5, 2, (5, 3)))
     jac = jacrev(lambda v: portable.sigmoid(portable.log(v)))(x[0])
