@@ -92,6 +92,7 @@ online:                        # spec section 6
     grow: 1.5
     shrink: 0.5
     candidates: 40
+    rule: paper                # paper: Eqs. 11-12 as written; exploration_band: also keep every state's log alpha within the exploration's reach (our addition, see online/common.py)
   cases:
     simultaneous:              # Case 1: 150 x 5 = 750 steps
       evaluation_steps: 150

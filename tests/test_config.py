@@ -39,6 +39,13 @@ def test_bad_value_names_the_key(raw, section, key, value):
         from_mapping(bad)
 
 
+def test_an_unknown_improvement_rule_names_the_key(raw):
+    bad = copy.deepcopy(raw)
+    bad["online"]["improvement"]["rule"] = "newton"
+    with pytest.raises(ConfigError, match="'online.improvement.rule'.*paper.*exploration_band"):
+        from_mapping(bad)
+
+
 @pytest.mark.parametrize("path", [
     "seed_offset",                          # top level
     "offline.fit_iteration",                # a misspelt key of a stage's section

@@ -2,6 +2,8 @@
 improvement, schedules, exploration, verification period and determinism."""
 
 import copy
+import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -415,3 +417,29 @@ def test_a_different_seed_flies_a_different_flight(small_offline):
     a = make_learner(small_config(), "simultaneous", design, q_nets, 50, 0.2)
     b = make_learner(small_config(seed=1), "simultaneous", design, q_nets, 50, 0.2)
     assert not np.array_equal(a.trajectory.altitude_km, b.trajectory.altitude_km)
+
+
+@pytest.mark.parametrize("sensor", [1, 3])
+def test_the_exploration_band_keeps_every_state_within_the_explorations_reach(small_offline,
+                                                                             sensor):
+    """With ``online.improvement.rule: exploration_band`` no state's log alpha weight moves
+    further than log(1 + exploration) from the controller's before the improvement; the
+    paper's rule, with the same generous RMS limit, moves some further (so the band is
+    what holds them), and both lower the mean Q."""
+    config, design, q_nets, _ = small_offline
+    reach = math.log1p(config.exploration)
+    moved = {}
+    for rule in ("paper", "exploration_band"):
+        cfg = config.replace(online=dataclasses.replace(
+            config.online, improvement=dataclasses.replace(config.online.improvement, rule=rule)))
+        learner = make_learner(cfg, "simultaneous", design, q_nets, 40, 10.0)
+        samples = [monte_carlo_samples(learner.time_step(explore=sensor)[0], sensor)[sensor]
+                   for _ in range(20)]
+        learner.batch_fit(sensor, samples)
+        states = period_states(samples)
+        z_before = policy_log_alpha(learner.controllers[sensor], states)
+        result = learner.improve(sensor, states)
+        assert result["accepted_steps"] > 0 and result["q_after"] < result["q_before"]
+        moved[rule] = np.abs(policy_log_alpha(learner.controllers[sensor], states) - z_before).max()
+    assert moved["exploration_band"] <= reach
+    assert moved["paper"] > reach, moved

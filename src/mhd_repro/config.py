@@ -232,6 +232,11 @@ class Improvement:
     """Step factor after a rejected one."""
     candidates: int
     """Steps tried per improvement."""
+    rule: str = "paper"
+    """Which steps are accepted: ``paper`` (Eqs. 11-12: a lower mean Q within the RMS step
+    limit) or ``exploration_band`` (also every log alpha weight at every state of the
+    period within the exploration's reach, log(1 + exploration), of where it was: our
+    addition, ``Learner.improve``)."""
 
 
 @dataclass(frozen=True)

@@ -153,6 +153,7 @@ properties:
           grow: {type: number, minimum: 1}
           shrink: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
           candidates: {type: integer, minimum: 0}
+          rule: {enum: [paper, exploration_band]}
       cases:
         type: object
         additionalProperties: false

@@ -10,6 +10,7 @@ case's ``learn``, then ``results.finish`` for its metrics.
 from __future__ import annotations
 
 import copy
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -190,8 +191,18 @@ class Learner:
     # -- policy improvement: steepest descent on Q (Eqs. 11-12) -----------------------
     def improve(self, sensor: int, states: np.ndarray) -> dict:
         """Lower the mean Q network output over ``states`` by steepest descent on the
-        controller's weights, with an adaptive step and the RMS log-alpha step limit."""
+        controller's weights, with an adaptive step and the RMS log-alpha step limit.
+
+        With ``online.improvement.rule: exploration_band`` a step is accepted only if it
+        also keeps every log alpha weight at every one of ``states`` within the
+        exploration's reach, log(1 + exploration), of the controller's before the
+        improvement: the Q network was fitted on actions within that band of the
+        policy's (Eqs. 8-9), and the diagnosis (``online/diagnosis.py``, README "Why
+        the improvements stall") found the paper's steps losing on the plant where they
+        leave it, the Q network extrapolating optimistically along its own gradient.
+        """
         imp = self.config.online.improvement
+        band = math.log1p(self.config.exploration) if imp.rule == "exploration_band" else None
         controller, q = self.controllers[sensor], self.q_networks[sensor]
         w = t(states)
         x = controller.inputs(w).detach()
@@ -216,7 +227,8 @@ class Learner:
                 candidate = theta - rate * grad
                 q_new, z_new = mean_q(candidate)
                 rms = float(sqrt(((z_new - z0) ** 2).mean()))
-            if float(q_new) < value and rms <= self.step_limit:
+                inside = band is None or float((z_new - z0).abs().max()) <= band
+            if float(q_new) < value and rms <= self.step_limit and inside:
                 theta = candidate.detach().requires_grad_(True)
                 value, _ = mean_q(theta)
                 grad, = torch.autograd.grad(value, theta)
