@@ -5,11 +5,7 @@
 # (online/diagnosis.py). Then the table (analysis/diagnosis.py) and the figure
 # (plots/diagnosis.py).
 
-DIAGNOSIS_DIR = "results/diagnosis"
-
-
-def diagnosis_file(seed, case):
-    return f"{DIAGNOSIS_DIR}/seed{seed}/{case}/improvements.csv"
+include: "diagnosis_common.smk"
 
 
 rule diagnose:
