@@ -14,8 +14,9 @@ what the change bought on this machine whatever its load (issue 20).
   pass, and the element-wise derivatives in torch instead of on numpy arrays.
 
 The design uses the first and the last of these (the same bits either way): its two runs
-must give the same bits (the bench says whether they did). The learner's LM step differs in rounding between the two, so
-its two runs agree to rounding, not to the bit (the bench reports the difference).
+must give the same bits (the bench says whether they did). The learner's LM step differs
+in rounding between the two, so its two runs agree to rounding, not to the bit (the bench
+reports the difference).
 """
 
 from __future__ import annotations

@@ -56,9 +56,15 @@ def read_rows(paths: list[Path]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def gains_and_losses(rows: pd.DataFrame) -> tuple[pd.Series, pd.Series]:
+    """Two masks of the rows: the Q network predicted a gain (a lower cost-to-go), and it
+    predicted a gain that was a loss on the actual plant."""
+    gain = rows.predicted_change < 0
+    return gain, gain & (rows.actual_change > 0)
+
+
 def _summary(part: pd.DataFrame) -> dict:
-    gain = part.predicted_change < 0
-    lost = gain & (part.actual_change > 0)
+    gain, lost = gains_and_losses(part)
     return {"changes": len(part), "predicted_gain": gain.mean(),
             "lost_on_plant": lost.sum() / gain.sum() if gain.any() else np.nan,
             "median_q_error": part.q_error.abs().median(),

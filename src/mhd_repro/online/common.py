@@ -283,13 +283,13 @@ class Learner:
 
 
 def make_learner(config: Config, case: str, design: Path, q_networks: Path, steps: int,
-                 step_limit: float) -> Learner:
+                 step_limit: float, kind: type[Learner] = Learner) -> Learner:
     """A started learner (:meth:`Learner.start`) from the off-line networks; its rng is
-    seeded by config and case."""
+    seeded by config and case. ``kind``: :class:`Learner` or a subclass (the diagnosis's)."""
     controllers, _, _ = load_design(config, design)
     qs = load_q_networks(q_networks)
-    return Learner(config, case, copy.deepcopy(controllers), copy.deepcopy(qs), step_limit,
-                   case_rng(config, case), steps).start()
+    return kind(config, case, copy.deepcopy(controllers), copy.deepcopy(qs), step_limit,
+                case_rng(config, case), steps).start()
 
 
 def case_rng(config: Config, case: str) -> np.random.Generator:

@@ -37,9 +37,7 @@ from ..design.closed_loop import policy_log_alpha, rollout
 from ..design.networks import Controller, tensor as t
 from .. import outputs
 from . import stage
-from ..design.offline import load_design
-from ..design.qinit import load_q_networks
-from .common import Learner, case_rng
+from .common import Learner, make_learner
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "online", "verification")
 """The config sections this stage reads: the on-line stage's (it flies the same runs)."""
@@ -109,13 +107,9 @@ def improvement_rows(learner: Learner, before: list[Controller], sensors: list[i
 
 
 def diagnosed_learner(config, case: str, design: Path, q_networks: Path) -> DiagnosedLearner:
-    """The case's learner (as ``common.make_learner`` builds it), diagnosing."""
-    controllers, _, _ = load_design(config, design)
-    algorithm = stage.ALGORITHMS[case]
-    return DiagnosedLearner(config, case, copy.deepcopy(controllers),
-                            copy.deepcopy(load_q_networks(q_networks)),
-                            config.online.cases[case].step_limit, case_rng(config, case),
-                            algorithm.steps(config)).start()
+    """The case's learner as its stage builds it, diagnosing."""
+    return make_learner(config, case, design, q_networks, stage.ALGORITHMS[case].steps(config),
+                        config.online.cases[case].step_limit, DiagnosedLearner)
 
 
 def write_rows(rows: list[dict], path: Path) -> None:

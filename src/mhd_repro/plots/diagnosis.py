@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from ..analysis.diagnosis import by_improvement, read_rows  # noqa: E402
+from ..analysis.diagnosis import by_improvement, gains_and_losses, read_rows  # noqa: E402
 from ..cases import CASE_KEYS, CASES  # noqa: E402
 from .style import CASE_COLOURS, figure_style, save  # noqa: E402
 
@@ -41,7 +41,8 @@ MIN_BIN = 20
 
 def worst_seed(rows, case: str = "simultaneous") -> int:
     """The seed of ``case`` whose predicted gains rose most on the plant (summed)."""
-    part = rows[(rows.case == case) & (rows.predicted_change < 0)]
+    part = rows[rows.case == case]
+    part = part[gains_and_losses(part)[0]]
     loss = part.actual_change.clip(lower=0).groupby(part.seed).sum()
     return int(loss.idxmax())
 
@@ -61,8 +62,7 @@ def _scatter(ax, part, altitudes) -> None:
     ax.plot([-lim, lim], [-lim, lim], color="0.5", lw=0.7)
     ax.axhline(0, color="0.3", lw=0.6)
     ax.axvline(0, color="0.3", lw=0.6)
-    gain = part.predicted_change < 0
-    lost = gain & (part.actual_change > 0)
+    gain, lost = gains_and_losses(part)
     ax.text(0.02, 0.98, f"predicted gain, lost on the plant:\n{lost.sum()} of {gain.sum()}",
             transform=ax.transAxes, va="top", fontsize=8)
     ax.set_xlabel("predicted change of the cost-to-go, Q(w, z_new) - Q(w, z_old)")
@@ -130,14 +130,15 @@ def diagnosis_figure(rows, exploration: float) -> plt.Figure:
             _heatmap(fig, fig.add_subplot(grid[1, k]), values, labels, names,
                      f"{title}: Case 1, seed {seed}", diverging)
         ax = fig.add_subplot(grid[1, 3])
-        gains = rows[rows.predicted_change < 0]
+        gain, lost = gains_and_losses(rows)
         centres = [(lo + min(hi, 0.7)) / 2 for lo, hi in zip(STEP_BINS[:-1], STEP_BINS[1:])]
         for case in cases:
-            part = gains[gains.case == case]
-            binned = np.digitize(part.log_alpha_change_rms, STEP_BINS[1:-1])
-            lost = [(part.actual_change[binned == b] > 0).mean()
-                    if (binned == b).sum() >= MIN_BIN else np.nan for b in range(len(centres))]
-            ax.plot(centres, lost, marker="o", color=CASE_COLOURS[case], label=CASES[case].label)
+            mine = gain & (rows.case == case)
+            binned = np.digitize(rows.log_alpha_change_rms[mine], STEP_BINS[1:-1])
+            lost_here = lost[mine].to_numpy()
+            shares = [lost_here[binned == b].mean()
+                      if (binned == b).sum() >= MIN_BIN else np.nan for b in range(len(centres))]
+            ax.plot(centres, shares, marker="o", color=CASE_COLOURS[case], label=CASES[case].label)
         ax.axvline(reach, color="0.5", ls=":")
         ax.text(reach, 0.98, f" exploration's reach, log(1 + {exploration:g})", transform=ax.get_xaxis_transform(),
                 va="top", fontsize=7, color="0.4")
