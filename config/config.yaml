@@ -127,3 +127,11 @@ baselines:                     # `snakemake baselines` (our addition): simpler u
     alpha: 0.602               # Spall's (1998) exponents
     gamma: 0.101
     stability: 18              # A, 10% of the ~180 gradient estimates (Spall)
+
+new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "Why the improvements stall"): the experiment's `online` with these values replaced
+  improvement: {rule: exploration_band}   # the step alone: each case keeps the paper's schedule
+  # Halving the evaluation periods of Cases 2 and 3 at the same passes doubles their improvements (the band keeps each one within the
+  # exploration's reach): over the ten seeds 92.3%/84.5% (Case 2) and 91.9%/89.1% (Case 3) of the gap, mean/worst, but about 6% of
+  # their improvements then raise the 9-point cost (Case 1 halved: 92.8%/85.0%, worse). To fly that variant, add:
+  # cases: {sequential: {evaluation_steps: 75, improvements_per_sensor: 4},
+  #         bootstrapped: {schedule: [[75, 75, 75, 75], [63, 62, 50, 50], [45, 45, 30, 30], [25, 25, 25, 25]]}}

@@ -53,6 +53,7 @@ def online_metrics(case: str) -> dict:
     after_points = list(np.linspace(1.40, 1.55, 9))
     return {
         "case": case, "steps": steps, "step_limit": 0.2, "seed": 0,
+        "improvement_rule": "paper",
         "verification_points": {"altitude_km": [27.0, 27.0, 27.0, 30.0, 30.0, 30.0, 33.0,
                                                 33.0, 33.0],
                                 "mach": [7.2, 8.0, 8.8] * 3},

@@ -8,6 +8,7 @@ stage's determinism under a seed, the comparison table's arithmetic and the targ
   with the pass, as the flight's does; its quartets never straddle a leg.
 """
 
+import argparse
 import copy
 import json
 import math
@@ -23,7 +24,9 @@ import yaml
 from conftest import small_config
 
 from mhd_repro.analysis import baselines as compare
+from mhd_repro.analysis import improvement_step as step_table
 from mhd_repro.baselines import redesign, spsa
+from mhd_repro.cases import method_case_and_rule
 from mhd_repro.config import DEFAULT_CONFIG, Spsa
 from mhd_repro.design.offline import load_design
 from mhd_repro.online.common import Learner, case_rng
@@ -218,7 +221,9 @@ def test_the_stage_refuses_a_config_without_baselines(tmp_path, small_offline):
 # --- the comparison ---------------------------------------------------------------------
 def _metrics(method, seed, costs, exit_mach):
     """metrics.json of a run whose curve has the given 9-point costs every 150 passes."""
-    return {"case": method, "seed": seed, "steps": 150 * (len(costs) - 1),
+    case, rule = method_case_and_rule(method)
+    return {"case": case, "seed": seed, "steps": 150 * (len(costs) - 1),
+            **({"improvement_rule": rule} if rule else {}),
             "before": {"mean_cost": costs[0]}, "optimum": {"mean_cost": -2.0},
             "curve": [{"step": 150 * k, "mean_cost": c, "report_exit_mach": exit_mach}
                       for k, c in enumerate(costs)]}
@@ -270,4 +275,69 @@ def test_baselines_target_runs_both_methods_per_seed_outside_all(bare_clone):  #
     assert jobs["baseline"] == 2 * seeds
     assert jobs["baseline_table"] == 1 and jobs["figure_baselines"] == 1
     assert jobs["online"] + jobs["seed_online"] == 3 * seeds    # Cases 1-3 of every seed
-    assert "baseline" not in planned(bare_clone, "all", force=True)
+    assert jobs["band_online"] == 3 * seeds                     # ... and with the band
+    assert jobs["improvement_step_table"] == 1 and jobs["figure_improvement_step"] == 1
+    in_all = planned(bare_clone, "all", force=True)
+    assert "baseline" not in in_all and "band_online" not in in_all
+
+
+# --- the improvement step: each case with the paper's step and with the band ----------
+def _step_runs(tmp_path, costs_of):
+    """Run directories of the improvement-step table, ``costs_of(method, seed)`` giving
+    each run's 9-point costs every 150 passes (before, after each improvement)."""
+    runs = []
+    for method in step_table.METHODS:
+        for seed in (0, 1):
+            run = tmp_path / f"{method}{seed}"
+            run.mkdir()
+            costs = costs_of(method, seed)
+            m = _metrics(method, seed, costs, 1.5)
+            m["after"] = {"mean_cost": costs[-1], "report_exit_mach": 1.5}
+            if method != "model_based":
+                m["improvements"] = [{"mean_cost": c} for c in costs[1:]]
+            (run / "metrics.json").write_text(json.dumps(m))
+            runs.append((seed, 1.6, method, run))
+    return runs
+
+
+def test_the_improvement_step_table_counts_the_improvements_that_raised_the_cost(tmp_path):
+    def costs_of(method, seed):
+        if method.endswith("_band"):
+            return [0.0, -1.0, -1.5, -1.5, -1.6, -1.9]       # never worse, 95% closed
+        if method == "model_based":
+            return [0.0, -1.2, -1.5, -1.7, -1.8, -1.8]        # 90% at 750
+        return [0.0, -1.0, -0.9, -1.5, -1.4, -1.6 - 0.1 * seed]   # two rises of five
+    runs = pd.DataFrame([step_table.read_run(s, m, d)
+                         for s, _, m, d in _step_runs(tmp_path, costs_of)])
+    paper = runs[runs.method == "simultaneous"].iloc[0]
+    assert (paper.improvements, paper.improvements_not_worse) == (5, 3)
+    assert paper.gap_closed_end == pytest.approx(0.8)
+    band = runs[runs.method == "sequential_band"].iloc[0]
+    assert (band.improvements, band.improvements_not_worse) == (5, 5)
+    summary = step_table.summarise(runs)
+    text = step_table.markdown(summary)
+    assert "| Case 1, simultaneous | 2 | 750 | 82.5% ± 3.5% | 80.0% |" in text
+    assert "6 of 10 (60%)" in text and "10 of 10 (100%)" in text
+    assert text.rstrip().endswith("ahead of the model-based redesign (90.0%, +5.0 points).")
+
+
+def test_a_band_run_listed_as_the_paper_case_is_refused(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    m = _metrics("simultaneous_band", 0, [0.0] * 6, 1.5)
+    m["after"] = {"mean_cost": 0.0, "report_exit_mach": 1.5}
+    (run / "metrics.json").write_text(json.dumps(m))
+    assert step_table.read_run(0, "simultaneous_band", run)["passes"] == 750
+    with pytest.raises(ValueError, match="improvement rule 'exploration_band'.*expects "
+                                         "case 'simultaneous' \\(rule 'paper'\\)"):
+        step_table.read_run(0, "simultaneous", run)
+
+
+def test_the_improvement_step_table_needs_every_method(tmp_path):
+    runs = [r for r in _step_runs(tmp_path, lambda m, s: [0.0, -1.0, -1.0, -1.0, -1.0, -1.0])
+            if r[2] != "bootstrapped_band"]
+    args = argparse.Namespace(run=[[str(s), str(f), m, str(d)] for s, f, m, d in runs])
+    args.out_dir, args.outputs = tmp_path / "out", []
+    with pytest.raises(ValueError, match=r"no run of \['bootstrapped_band'\]"):
+        step_table.run(args)
+    assert not (tmp_path / "out").exists()

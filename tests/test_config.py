@@ -2,6 +2,7 @@
 the package and by the workflow alike."""
 
 import copy
+import re
 import subprocess
 import sys
 
@@ -9,7 +10,8 @@ import pytest
 import yaml
 
 from mhd_repro import cli
-from mhd_repro.config import DEFAULT_CONFIG, REPO_ROOT, ConfigError, from_mapping, load_config
+from mhd_repro.config import (DEFAULT_CONFIG, REPO_ROOT, ConfigError, from_mapping, load_config,
+                               override, section_overrides)
 
 
 @pytest.fixture
@@ -94,13 +96,43 @@ def test_cli_reports_a_bad_config_in_one_line(raw, tmp_path, capsys):
     assert err.count("\n") == 1 and "channel.length" in err
 
 
-def test_workflow_stops_on_a_bad_config_value(raw, tmp_path):
-    raw["channel"]["length"] = -1.0
+def _dry_run(raw, tmp_path, target):
+    """``snakemake -n TARGET`` on ``raw`` as the config file: (return code, its output)."""
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(raw))
-    run = subprocess.run([sys.executable, "-m", "snakemake", "-n", "--nolock", "all",
+    run = subprocess.run([sys.executable, "-m", "snakemake", "-n", "--nolock", target,
                           "--configfile", str(path)],
                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
-    assert run.returncode != 0
-    log = run.stdout + run.stderr
+    return run.returncode, run.stdout + run.stderr
+
+
+def test_workflow_stops_on_a_bad_config_value(raw, tmp_path):
+    raw["channel"]["length"] = -1.0
+    code, log = _dry_run(raw, tmp_path, "all")
+    assert code != 0
     assert "['channel']['length']" in log, log
+
+
+def test_section_overrides_replace_exactly_the_given_keys(raw):
+    changed = copy.deepcopy(raw)
+    values = {"improvement": {"rule": "exploration_band"},
+              "cases": {"bootstrapped": {"schedule": [[75, 75], [50], [30, 30], [25]]}}}
+    for item in section_overrides("online", values):
+        override(changed, item)
+    expected = copy.deepcopy(raw)
+    expected["online"]["improvement"]["rule"] = "exploration_band"
+    expected["online"]["cases"]["bootstrapped"]["schedule"] = [[75, 75], [50], [30, 30], [25]]
+    assert changed == expected
+    assert from_mapping(changed).online.cases.bootstrapped.schedule[0] == (75, 75)
+
+
+@pytest.mark.parametrize("new_step, message", [
+    ({"improvement": {"rule": "paper"}}, r"\['new_step'\]\['improvement'\]\['rule'\]"),
+    ({"improvement": {"rule": "exploration_band"},
+      "cases": {"sequential": {"periods": 4}}}, "online.cases.sequential.periods"),
+])
+def test_workflow_stops_on_a_bad_new_step(raw, tmp_path, new_step, message):
+    raw["new_step"] = new_step
+    code, log = _dry_run(raw, tmp_path, "baselines")
+    assert code != 0
+    assert re.search(message, log), log

@@ -425,10 +425,14 @@ def test_the_exploration_band_keeps_every_state_within_the_explorations_reach(sm
     """With ``online.improvement.rule: exploration_band`` no state's log alpha weight moves
     further than log(1 + exploration) from the controller's before the improvement; the
     paper's rule, with the same generous RMS limit, moves some further (so the band is
-    what holds them), and both lower the mean Q."""
+    what holds them), and both lower the mean Q.
+
+    The controller's weights are global, so no step leaves the states the period did not
+    see unmoved; at the 9 verification points' states (in no period's data) the band
+    moves log alpha about as far as its reach, the paper's step far beyond it."""
     config, design, q_nets, _ = small_offline
     reach = math.log1p(config.exploration)
-    moved = {}
+    moved, unseen = {}, {}
     for rule in ("paper", "exploration_band"):
         cfg = config.replace(online=dataclasses.replace(
             config.online, improvement=dataclasses.replace(config.online.improvement, rule=rule)))
@@ -437,9 +441,16 @@ def test_the_exploration_band_keeps_every_state_within_the_explorations_reach(sm
                    for _ in range(20)]
         learner.batch_fit(sensor, samples)
         states = period_states(samples)
+        points = learner.check_points()["rollout"].states[:, sensor]
         z_before = policy_log_alpha(learner.controllers[sensor], states)
+        z_points = policy_log_alpha(learner.controllers[sensor], points)
         result = learner.improve(sensor, states)
         assert result["accepted_steps"] > 0 and result["q_after"] < result["q_before"]
         moved[rule] = np.abs(policy_log_alpha(learner.controllers[sensor], states) - z_before).max()
+        unseen[rule] = np.abs(policy_log_alpha(learner.controllers[sensor], points)
+                              - z_points).max()
     assert moved["exploration_band"] <= reach
     assert moved["paper"] > reach, moved
+    # Not a guarantee of the band, a measurement: 0.19-0.22 here (10.9-14.1 for the paper's
+    # step), 0.17-0.24 per controller update over Case 1's flights on seeds 0-2.
+    assert unseen["exploration_band"] < 1.5 * reach < unseen["paper"], unseen

@@ -53,7 +53,8 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
     """
     optimum = json.loads(read("results/offline/optimum.json"))
     design = json.loads(read("results/offline/design_metrics.json"))
-    out = {"optimum": {}, "mach": {}, "cost": {}, "gap": {}, "seeds": {}, "baselines": {}}
+    out = {"optimum": {}, "mach": {}, "cost": {}, "gap": {}, "seeds": {}, "baselines": {},
+           "improvement_step": {}}
     for kind in ("nominal", "actual"):
         plant = optimum["plants"][kind]
         out["optimum"][f"optimum_{kind}_exit_mach"] = [p["exit_mach"] for p in plant["points"]]
@@ -80,11 +81,15 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
     baselines = pd.read_csv(io.StringIO(read("results/tables/baselines.csv")))
     for row in baselines.itertuples():
         out["baselines"][f"{row.method}_{row.metric}"] = [getattr(row, c) for c in BASELINES]
+    step = pd.read_csv(io.StringIO(read("results/tables/improvement_step.csv")))
+    for row in step.itertuples():
+        out["improvement_step"][f"{row.method}_{row.metric}"] = [getattr(row, c)
+                                                                 for c in BASELINES]
     return {group: {name: np.asarray(v, float) for name, v in values.items()}
             for group, values in out.items()}
 
 
-GROUPS = ("optimum", "mach", "cost", "gap", "seeds", "baselines")
+GROUPS = ("optimum", "mach", "cost", "gap", "seeds", "baselines", "improvement_step")
 
 
 @pytest.mark.parametrize("group", GROUPS)
@@ -155,7 +160,7 @@ def test_fresh_run_reproduces_the_committed_results(fresh):
 
 
 @pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "baselines",
-                                   "claims"])
+                                   "claims", "improvement_step"])
 def test_fresh_tables_match_the_committed_ones(fresh, table):
     text = fresh.committed(f"results/tables/{table}.csv")
     if text is None:
@@ -168,8 +173,9 @@ def test_fresh_tables_match_the_committed_ones(fresh, table):
 def test_every_figure_and_table_is_built(fresh):
     for name in ["fig4_case1_q", "fig5_case1_profiles", "fig6_case2_q", "fig7_case2_profiles",
                  "fig8_case3_q", "fig9_case3_profiles", "offline_design", "plant_validation",
-                 "learning_curves", "baselines"]:
+                 "learning_curves", "baselines", "improvement_step"]:
         assert (fresh.root / "figures" / f"{name}.png").stat().st_size > 20_000, name
-    for name in ["results", "table1_cost_weights", "seeds", "baselines", "claims"]:
+    for name in ["results", "table1_cost_weights", "seeds", "baselines", "claims",
+                 "improvement_step"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()

@@ -73,6 +73,32 @@ BASELINES = {"model_based": "model-based redesign", "spsa": "SPSA (model-free)"}
 command line) -> the tables' row name."""
 
 
+IMPROVEMENT_RULES = ("paper", "exploration_band")
+"""The improvement steps a case can fly (config ``online.improvement.rule``): the paper's
+Eqs. 11-12, the default, and the exploration band (``online/common.py``)."""
+
+NEW_STEP = {f"{key}_band": key for key in CASE_KEYS}
+"""The cases flown with the new improvement step (``exploration_band``) as runs of their
+own: method name (paths, the run lists) -> the case. The paper's rows stay the cases'."""
+
+
+def method_case_and_rule(method: str) -> tuple[str, str | None]:
+    """The case a run list's method flies and its improvement rule: a case key ->
+    (it, ``paper``); a new-step key (:data:`NEW_STEP`) -> (its case, ``exploration_band``);
+    a baseline -> (it, None: it makes no improvement step)."""
+    if method in NEW_STEP:
+        return NEW_STEP[method], "exploration_band"
+    return method, ("paper" if method in CASES else None)
+
+
+def method_label(method: str) -> str:
+    """A method's row name in the tables: ``Case 1, simultaneous``, ``Case 1,
+    simultaneous, exploration band``, ``SPSA (model-free)``."""
+    if method in NEW_STEP:
+        return f"{CASES[NEW_STEP[method]].label}, exploration band"
+    return CASES[method].label if method in CASES else BASELINES[method]
+
+
 def gap_closed(before: float, after: float, optimum: float) -> float:
     """The share of the gap to the optimum a run closed, of the 9-point mean cost J:
     (J_before - J_after) / (J_before - J_opt); 0 for the off-line design, 1 at the optimum.

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -456,6 +457,21 @@ def override(data: dict[str, Any], item: str) -> None:
     if not isinstance(node, dict) or last not in node:
         raise ConfigError(f"config key '{key}' (override): no such key")
     node[last] = yaml.safe_load(text)
+
+
+def section_overrides(section: str, values: dict[str, Any]) -> list[str]:
+    """``values``, a nested mapping of keys of config section ``section``, as the
+    ``KEY=VALUE`` items of :func:`override` (values as JSON, which YAML reads back):
+    how the workflow flies an instance with part of a section replaced (the new-step
+    runs, ``baselines.new_step``)."""
+    items = []
+    for key, value in values.items():
+        path = f"{section}.{key}"
+        if isinstance(value, dict):
+            items += section_overrides(path, value)
+        else:
+            items.append(f"{path}={json.dumps(value, separators=(',', ':'))}")
+    return items
 
 
 class _ReadSections(dict):

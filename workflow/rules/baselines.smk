@@ -2,8 +2,10 @@
 # 1's 750 passes through the actual plant, per seed of `seeds`, against Cases 1-3 of the
 # same seeds (seeds.smk): a model-based redesign (the off-line DP design redone on section
 # models refitted on-line) and a model-free policy search (SPSA). Each flies Case 1's
-# flight from the seed's off-line design; the table and the figure compare all five by
-# the gap to the optimum closed against the passes flown.
+# flight from the seed's off-line design. Beside them, Cases 1-3 flown with the new
+# improvement step (the exploration band, online/common.py) from the same designs. The
+# tables and figures compare them all by the gap to the optimum closed against the
+# passes flown.
 
 include: "baselines_common.smk"
 
@@ -44,6 +46,29 @@ rule baseline:
         "> {log} 2>&1"
 
 
+
+
+# The three cases with the new improvement step (online/common.py, Learner.improve): the
+# on-line rule's command on the seed's design and Q init, the rule set on the command line.
+use rule online as band_online with:
+    message:
+        "Seed {wildcards.seed}: on-line Q-learning, {wildcards.case} case, with the "
+        "exploration band"
+    input:
+        **inherited_input("online", design=lambda wildcards: seed_design(wildcards.seed),
+                          q_networks=lambda wildcards: seed_q_networks(wildcards.seed)),
+    output:
+        metrics=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/metrics.json",
+        verification=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/verification.csv",
+        flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/flight_log.csv",
+        networks=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/networks.pt",
+    params:
+        overrides=lambda wildcards: band_overrides(wildcards.seed),
+        values=lambda wildcards: band_sections(wildcards.seed),
+    log:
+        "logs/baselines/seed{seed}/{case}_band.log",
+    benchmark:
+        "benchmarks/baselines/seed{seed}/{case}_band.tsv"
 
 
 rule baseline_table:
@@ -93,8 +118,57 @@ rule figure_baselines:
         "--out {output} > {log} 2>&1"
 
 
+rule improvement_step_table:
+    message:
+        "Improvement step: each case with the paper's step and with the exploration band, "
+        "over {params.seeds} seeds"
+    input:
+        code=code("analysis.improvement_step"),
+        metrics=[f"{baseline_run_dir(s, m)}/metrics.json" for s, _, m in IMPROVEMENT_STEP_RUNS],
+    output:
+        runs=f"{BASELINES_DIR}/improvement_step_runs.csv",
+        csv=report("results/tables/improvement_step.csv",
+                   caption="../report/improvement_step_table.rst", category="Tables"),
+        markdown="results/tables/improvement_step.md",
+    params:
+        runs=lambda wildcards: baseline_run_arguments(IMPROVEMENT_STEP_RUNS),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
+    localrule: True
+    log:
+        "logs/baselines/improvement_step_table.log",
+    shell:
+        "python -m mhd_repro improvement-step-table {params.runs} "
+        "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
+
+
+rule figure_improvement_step:
+    message:
+        "Figure: 9-point cost against passes, each case with either improvement step, over "
+        "{params.seeds} seeds"
+    input:
+        code=code("plots.improvement_step"),
+        metrics=rules.improvement_step_table.input.metrics,
+    output:
+        report("figures/improvement_step.png", caption="../report/improvement_step.rst",
+               category="On-line learning", subcategory="Baselines"),
+    params:
+        runs=lambda wildcards: baseline_run_arguments(IMPROVEMENT_STEP_RUNS),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+    localrule: True
+    log:
+        "logs/figures/improvement_step.log",
+    shell:
+        "python -m mhd_repro plot-improvement-step {params.runs} "
+        "--exit-mach-target {params.target} --out {output} > {log} 2>&1"
+
+
 rule baselines:
     input:
         rules.baseline_table.output,
         rules.figure_baselines.output,
+        rules.improvement_step_table.output,
+        rules.figure_improvement_step.output,
     localrule: True

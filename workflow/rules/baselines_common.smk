@@ -1,19 +1,61 @@
 # Helpers of the baseline rules (workflow/rules/baselines.smk): the methods, where each
 # run writes, and the run list of the table and the figure.
 
+import shlex
+
 BASELINE_METHODS = ["model_based", "spsa"]      # src/mhd_repro/baselines/stage.py
 BASELINES_DIR = "results/baselines"
 # What a baseline run reads of the config (baselines/stage.py's CONFIG_SECTIONS).
 BASELINE_SECTIONS = declared_sections("baselines.stage", src="src")
-BASELINE_RUNS = SEED_RUNS + [(s, MAIN_FACTOR, m) for s in SEEDS for m in BASELINE_METHODS]
-"""Cases 1-3 and the baselines over the seeds: (seed, factor label, method)."""
+# The cases flown with the new improvement step as runs of their own, beside the paper's
+# (src/mhd_repro/cases.py): the experiment's config with the config's `new_step` values
+# replaced in its `online` section (the improvement rule, optionally the schedules).
+NEW_STEP_METHODS = [f"{case}_band" for case in CASE_KEYS]
+NEW_STEP_OVERRIDES = section_overrides(
+    "online", config.get("new_step", {"improvement": {"rule": "exploration_band"}}))
+BAND_RUNS = [(s, MAIN_FACTOR, m) for s in SEEDS for m in NEW_STEP_METHODS]
+BASELINE_RUNS = (SEED_RUNS + BAND_RUNS
+                 + [(s, MAIN_FACTOR, m) for s in SEEDS for m in BASELINE_METHODS])
+"""Cases 1-3 with either step and the baselines over the seeds: (seed, factor, method)."""
+IMPROVEMENT_STEP_RUNS = (SEED_RUNS + BAND_RUNS
+                         + [(s, MAIN_FACTOR, "model_based") for s in SEEDS])
+"""The improvement-step table's runs: each case with either step, the model-based
+redesign as the yardstick."""
 
 
 def baseline_run_dir(seed, method):
-    if method in BASELINE_METHODS:
+    if method in BASELINE_METHODS or method in NEW_STEP_METHODS:
         return f"{BASELINES_DIR}/seed{seed}/{method}"
     return seed_run_dir(seed, method)
 
 
-def baseline_run_arguments():
-    return " ".join(f"--run {s} {f} {m} {baseline_run_dir(s, m)}" for s, f, m in BASELINE_RUNS)
+def band_config(seed):
+    """A new-step instance's config: the seed's at the experiment's model error, its
+    `online` section with `new_step` replaced (as the stage reads it, --set)."""
+    data = instance_config(seed, MAIN_FACTOR)
+    for item in NEW_STEP_OVERRIDES:
+        override(data, item)
+    return data
+
+
+def band_overrides(seed):
+    """The command-line options of a new-step instance (see band_config)."""
+    return " ".join([instance_overrides(seed, MAIN_FACTOR)]
+                    + [f"--set {shlex.quote(item)}" for item in NEW_STEP_OVERRIDES])
+
+
+def band_sections(seed):
+    """The config sections the on-line rule tracks, as a new-step instance reads them."""
+    data = band_config(seed)
+    return {name: data[name] for name in rules.online.params.values}
+
+
+# A `new_step` that names a key `online` lacks, or gives a bad value, fails here, once,
+# with the key named, before any job runs.
+from_mapping(band_config(MAIN_SEED))
+
+
+def baseline_run_arguments(runs=BASELINE_RUNS):
+    """`--run SEED FACTOR METHOD DIR` for every run of ``runs`` (the baselines table's by
+    default)."""
+    return " ".join(f"--run {s} {f} {m} {baseline_run_dir(s, m)}" for s, f, m in runs)

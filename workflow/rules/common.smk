@@ -6,7 +6,7 @@ import yaml
 try:
     from mhd_repro.cases import CASE_KEYS, CASES
     from mhd_repro.code_inputs import code_inputs, declared_sections
-    from mhd_repro.config import from_mapping
+    from mhd_repro.config import from_mapping, override, section_overrides
 except ImportError as err:
     raise ImportError(f"{err}: install the package first, pip install -e .") from None
 

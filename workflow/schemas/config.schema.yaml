@@ -220,3 +220,16 @@ properties:
           alpha: {$ref: "#/definitions/positive"}
           gamma: {$ref: "#/definitions/nonnegative"}
           stability: {$ref: "#/definitions/nonnegative"}
+  new_step:
+    # Keys of the `online` section, replaced in the new-step runs (`snakemake baselines`);
+    # the workflow applies them to the experiment's config and checks the result.
+    type: object
+    required: [improvement]
+    additionalProperties: false
+    properties:
+      improvement:
+        type: object
+        required: [rule]
+        properties:
+          rule: {enum: [exploration_band]}
+      cases: {type: object}

@@ -5,7 +5,9 @@ exploration) gives, at 150, 300 and 750 passes, the share of the gap between the
 off-line design and the actual plant's optimum closed, (J_before - J) / (J_before - J_opt)
 of the 9-point mean cost J, and the exit Mach at the report point after the budget: the
 passes the baselines flew, Case 1's 750 (config ``baselines.passes``). Case 2 flies 1200
-passes and Case 3 775: they are read at the budget, mid-run for Case 2.
+passes and Case 3 775: they are read at the budget, mid-run for Case 2. The three cases
+flown with the exploration band (``simultaneous_band``, ...: the new improvement step of
+``online/common.py``) are rows of their own beside the paper's.
 
 Outputs: ``runs.csv`` (one row per method and seed), ``baselines.csv`` (long: method,
 metric, seeds, mean, sd, min, max) and ``baselines.md`` (the README's table, mean +- sd).
@@ -20,15 +22,17 @@ import numpy as np
 import pandas as pd
 
 from .. import outputs
-from ..cases import BASELINES, CASE_KEYS, CASES, gap_closed
+from ..cases import BASELINES, CASE_KEYS, NEW_STEP, gap_closed, method_label
 from .markdown import to_markdown
 from .runs import Listed, add_run_arguments, parse_runs, read_metrics, read_report_point
 
 PASSES = (150, 300, 750)
 """Passes at which the gap closed is compared."""
-METHODS = CASE_KEYS + tuple(BASELINES)
-LABELS = {**{key: case.label for key, case in CASES.items()}, **BASELINES}
-"""Method -> its row name (the cases' and the baselines' of :mod:`mhd_repro.cases`)."""
+METHODS = CASE_KEYS + tuple(NEW_STEP) + tuple(BASELINES)
+"""The rows, in order: Cases 1-3 (the paper's step), the same with the exploration band
+(``online.improvement.rule``), the baselines."""
+LABELS = {method: method_label(method) for method in METHODS}
+"""Method -> its row name (:func:`mhd_repro.cases.method_label`)."""
 
 
 def read_budget(runs: list[Listed]) -> int:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..cases import BASELINES, CASES
+from ..cases import BASELINES, CASES, NEW_STEP
 from .markdown import to_markdown
 
 STAGES = {
@@ -22,6 +22,7 @@ STAGES = {
     "design": "off-line design", "offline_design": "off-line design",
     "qinit": "Q init", "q_init": "Q init",
     **{key: case.name for key, case in CASES.items()},
+    **{key: f"{CASES[case].name}, exploration band" for key, case in NEW_STEP.items()},
     **{key: f"baseline: {label}" for key, label in BASELINES.items()},
 }
 """A benchmark file's name -> its stage (the main run's and the instances' names differ;

@@ -22,7 +22,7 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 
-from ..cases import CASE_KEYS
+from ..cases import CASE_KEYS, method_case_and_rule
 from ..config import ReportPoint
 
 Listed = tuple[int, float, str, Path]
@@ -44,14 +44,22 @@ METRICS = {
 def read_metrics(seed: int, case: str, run_dir: str | Path) -> dict:
     """``run_dir/metrics.json`` of the on-line stage, checked to be that case and seed.
 
-    Raises ValueError if the file belongs to another case or seed than the caller says
-    (a mislabelled run would silently move a point between curves).
+    ``case``: a case key, a new-step key (``simultaneous_band``: the case flown with the
+    exploration band, :data:`mhd_repro.cases.NEW_STEP`) or a baseline. A case's run must
+    have flown the improvement rule its key says (``improvement_rule`` of the metrics;
+    a run without it predates the new step and flew the paper's).
+    Raises ValueError if the file belongs to another case, rule or seed than the caller
+    says (a mislabelled run would silently move a point between curves).
     """
     path = Path(run_dir) / "metrics.json"
     metrics = json.loads(path.read_text())
-    if metrics["case"] != case or int(metrics["seed"]) != int(seed):
-        raise ValueError(f"{path} holds case {metrics['case']!r}, seed {metrics['seed']}; "
-                         f"the run list expects case {case!r}, seed {seed}")
+    expected, rule = method_case_and_rule(case)
+    flown = metrics.get("improvement_rule", "paper")    # runs before the key: the paper's
+    if (metrics["case"] != expected or int(metrics["seed"]) != int(seed)
+            or (rule is not None and flown != rule)):
+        raise ValueError(f"{path} holds case {metrics['case']!r} (improvement rule "
+                         f"{flown!r}), seed {metrics['seed']}; the run list expects case "
+                         f"{expected!r} (rule {rule!r}), seed {seed}")
     return metrics
 
 

@@ -5,6 +5,21 @@ improvement (Eqs. 11-12) and the verification of Eq. 19 every 30 time steps.
 Everything runs on the actual plant; the networks start from the off-line design. A run:
 :func:`make_learner` (or a baseline's :class:`Learner` and :meth:`Learner.start`), the
 case's ``learn``, then ``results.finish`` for its metrics.
+
+The improvement step has two rules (config ``online.improvement.rule``). ``paper``, the
+default, is Eqs. 11-12: steepest descent on the mean Q over the period's states within an
+RMS limit on the change of log alpha. ``exploration_band`` (our addition) also keeps every
+state's action within the exploration's reach of the policy that was evaluated. Why: a Q
+network is fitted on Monte Carlo returns of actions alpha x (1 + eps), |eps| <= 0.2
+(Eqs. 8-9), so it knows the plant within log(1.2) = 0.18 of the policy's log alpha and
+extrapolates beyond; descending along its own gradient, the extrapolation errs towards
+promised gains. The diagnosis (``online/diagnosis.py``) measured that: the paper's steps
+move log alpha 0.19-0.33 RMS, the plant returns about half of the gains the Q networks
+predict, and the losses grow with the step's size, not with the Q error before it. The
+band accepts only steps that stay where the evidence is, at every state the period saw.
+The controller's weights are global, so the states the period did not see move too; the
+band does not bound them, and measured at the 9 verification points they move about as
+far as the reach (README, "The new improvement step").
 """
 
 from __future__ import annotations

@@ -50,6 +50,9 @@ def run(args) -> int:
                            algorithm.steps(config), config.online.cases[args.case].step_limit)
     algorithm.learn(learner)
     metrics = finish(learner)
+    # Which improvement step flew (Eqs. 11-12, or the exploration band): the run lists of
+    # the tables check it, so that a new-step run is never read as the paper's.
+    metrics["improvement_rule"] = config.online.improvement.rule
     if args.optimum_dir is not None:
         add_optimum(metrics, learner.plant, args.optimum_dir)
     save(outputs.paths(args, OUTPUTS, Path("results/online") / args.case), learner, metrics)

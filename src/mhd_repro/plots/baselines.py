@@ -2,7 +2,8 @@
 
 (a) the 9-point mean cost J of Eq. 3 and (b) the exit Mach at the report point, both
 from the verification every 30 passes (no exploration, actual plant), against the passes
-flown through the actual plant, for the three cases and the two baselines: the mean over
+flown through the actual plant, for the three cases (with the paper's improvement step
+and with the exploration band) and the two baselines: the mean over
 seeds as a line, the seeds' range shaded; the off-line design's level (mean over seeds)
 and the actual plant's optimum as horizontal lines; a vertical line at Case 1's budget,
 the passes the baselines flew (750), where the table compares them (Case 2 goes on to
@@ -21,13 +22,16 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 
 from ..analysis.baselines import LABELS, METHODS, read_budget  # noqa: E402
 from ..analysis.runs import add_run_arguments, parse_runs, read_report_point  # noqa: E402
+from ..cases import NEW_STEP  # noqa: E402
 from .learning import design_and_optimum, mean_and_range, panels, read_curves  # noqa: E402
 from .style import CASE_COLOURS, figure_style, save, target_line  # noqa: E402
 
-COLOURS = {**CASE_COLOURS, "model_based": "tab:orange", "spsa": "tab:cyan"}
-"""The cases keep their colours of the other figures; red is the design's level."""
-LINES = {"model_based": "--", "spsa": "--"}
-"""Baselines dashed, cases solid."""
+COLOURS = {**CASE_COLOURS, **{key: CASE_COLOURS[case] for key, case in NEW_STEP.items()},
+           "model_based": "tab:orange", "spsa": "tab:cyan"}
+"""The cases keep their colours of the other figures, with either improvement step; red
+is the design's level."""
+LINES = {"model_based": "--", "spsa": "--", **{key: "-." for key in NEW_STEP}}
+"""Baselines dashed, the cases solid with the paper's step, dash-dotted with the band."""
 
 
 def baselines_figure(curves, exit_mach_target: float, budget: int, report: str
@@ -37,12 +41,12 @@ def baselines_figure(curves, exit_mach_target: float, budget: int, report: str
     ``report`` names the report point."""
     seeds = curves.seed.nunique()
     with figure_style():
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4.8), constrained_layout=True)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 5.4), constrained_layout=True)
         for ax, value, label in panels(axes, report):
             for method in METHODS:
                 mean_and_range(ax, curves[curves.case == method], value, COLOURS[method],
                                f"{LABELS[method]}, mean", ls=LINES.get(method, "-"),
-                               alpha=0.10)
+                               alpha=0.05 if method in NEW_STEP else 0.10)
             design_and_optimum(ax, curves, value)
             ax.axvline(budget, color="0.5", lw=0.8)
             ax.set_xlabel("passes through the actual plant (one per time step)")
@@ -54,9 +58,9 @@ def baselines_figure(curves, exit_mach_target: float, budget: int, report: str
         axes[0].set_title(f"(a) 9-point mean cost J over {seeds} seeds (lower is better)")
         axes[1].set_title(f"(b) exit Mach at {report} over {seeds} seeds")
         handles, labels = axes[1].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
-        fig.suptitle("Cases 1-3 against two baselines on the same flight: line, mean over "
-                     "seeds; band, range over seeds")
+        fig.legend(handles, labels, loc="outside lower center", ncol=3, frameon=False)
+        fig.suptitle("Cases 1-3 and two baselines on the same flight: line, mean over seeds; "
+                     "shade, range over seeds")
     return fig
 
 
