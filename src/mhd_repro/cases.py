@@ -73,10 +73,6 @@ BASELINES = {"model_based": "model-based redesign", "spsa": "SPSA (model-free)"}
 command line) -> the tables' row name."""
 
 
-IMPROVEMENT_RULES = ("paper", "exploration_band")
-"""The improvement steps a case can fly (config ``online.improvement.rule``): the paper's
-Eqs. 11-12, the default, and the exploration band (``online/common.py``)."""
-
 NEW_STEP = {f"{key}_band": key for key in CASE_KEYS}
 """The cases flown with the new improvement step (``exploration_band``) as runs of their
 own: method name (paths, the run lists) -> the case. The paper's rows stay the cases'."""

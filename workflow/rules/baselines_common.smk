@@ -10,7 +10,7 @@ BASELINE_SECTIONS = declared_sections("baselines.stage", src="src")
 # The cases flown with the new improvement step as runs of their own, beside the paper's
 # (src/mhd_repro/cases.py): the experiment's config with the config's `new_step` values
 # replaced in its `online` section (the improvement rule, optionally the schedules).
-NEW_STEP_METHODS = [f"{case}_band" for case in CASE_KEYS]
+NEW_STEP_METHODS = list(NEW_STEP)
 NEW_STEP_OVERRIDES = section_overrides(
     "online", config.get("new_step", {"improvement": {"rule": "exploration_band"}}))
 BAND_RUNS = [(s, MAIN_FACTOR, m) for s in SEEDS for m in NEW_STEP_METHODS]
