@@ -128,7 +128,7 @@ baselines:                     # `snakemake baselines` (our addition): simpler u
     gamma: 0.101
     stability: 18              # A, 10% of the ~180 gradient estimates (Spall)
 
-new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "Why the improvements stall"): the experiment's `online` with these values replaced
+new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "The new improvement step"): the experiment's `online` with these values replaced
   improvement: {rule: exploration_band}   # the step alone: each case keeps the paper's schedule
   # Halving the evaluation periods of Cases 2 and 3 at the same passes doubles their improvements (the band keeps each one within the
   # exploration's reach): over the ten seeds 92.3%/84.5% (Case 2) and 91.9%/89.1% (Case 3) of the gap, mean/worst, but about 6% of

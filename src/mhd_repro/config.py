@@ -463,7 +463,7 @@ def section_overrides(section: str, values: dict[str, Any]) -> list[str]:
     """``values``, a nested mapping of keys of config section ``section``, as the
     ``KEY=VALUE`` items of :func:`override` (values as JSON, which YAML reads back):
     how the workflow flies an instance with part of a section replaced (the new-step
-    runs, ``baselines.new_step``)."""
+    runs, the config's ``new_step``)."""
     items = []
     for key, value in values.items():
         path = f"{section}.{key}"

@@ -70,12 +70,21 @@ def read_run(seed: int, method: str, run_dir: Path, budget: int) -> dict:
 
 def summarise(runs: pd.DataFrame, budget: int) -> pd.DataFrame:
     """Long table: method, metric, seeds, mean, sd (sample), min, max."""
-    metrics = [f"gap_closed_{n}" for n in PASSES] + [f"exit_mach_{budget}"]
+    return over_seeds(runs, METHODS, [f"gap_closed_{n}" for n in PASSES]
+                      + [f"exit_mach_{budget}"])
+
+
+def over_seeds(runs: pd.DataFrame, methods, metrics) -> pd.DataFrame:
+    """Long table of ``runs`` (a row per method and seed): method, metric, seeds, mean,
+    sd (sample), min, max, for the ``methods`` the runs have, in that order. A metric a
+    method does not have (all NaN, e.g. a baseline's improvements) has no row."""
     rows = []
-    for method in [m for m in METHODS if m in set(runs.method)]:
+    for method in [m for m in methods if m in set(runs.method)]:
         part = runs[runs.method == method]
         for metric in metrics:
-            v = part[metric].to_numpy()
+            v = part[metric].to_numpy(float)
+            if np.isnan(v).all():
+                continue
             rows.append({"method": method, "metric": metric, "seeds": len(v),
                          "mean": v.mean(), "sd": v.std(ddof=1) if len(v) > 1 else np.nan,
                          "min": v.min(), "max": v.max()})

@@ -30,7 +30,7 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import CASE_KEYS, CASES, NEW_STEP, gap_closed, method_label
-from .baselines import at
+from .baselines import at, over_seeds
 from .markdown import to_markdown
 from .runs import Listed, add_run_arguments, parse_runs, read_metrics
 
@@ -38,9 +38,10 @@ BUDGET = 750
 """Case 1's passes, where the cases are compared with the model-based redesign."""
 REFERENCE = "model_based"
 """The baseline the new step is compared with at :data:`BUDGET` (issue 16's yardstick)."""
-METHODS = tuple(m for case in CASE_KEYS for m in (case, f"{case}_band")) + (REFERENCE,)
+BAND = {case: method for method, case in NEW_STEP.items()}
+"""Case -> its method with the exploration band (:data:`mhd_repro.cases.NEW_STEP`)."""
+METHODS = tuple(m for case in CASE_KEYS for m in (case, BAND[case])) + (REFERENCE,)
 """Rows in order: each case with the paper's step, then with the band; the reference."""
-assert set(METHODS) == set(CASE_KEYS) | set(NEW_STEP) | {REFERENCE}
 METRICS = ("passes", "gap_closed_end", "gap_closed_750", "improvements",
            "improvements_not_worse", "exit_mach_end")
 
@@ -63,17 +64,7 @@ def read_run(seed: int, method: str, run_dir) -> dict:
 
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
     """Long table: method, metric, seeds, mean, sd (sample), min, max."""
-    rows = []
-    for method in [m for m in METHODS if m in set(runs.method)]:
-        part = runs[runs.method == method]
-        for metric in METRICS:
-            v = part[metric].to_numpy(float)
-            if np.isnan(v).all():
-                continue
-            rows.append({"method": method, "metric": metric, "seeds": len(v),
-                         "mean": v.mean(), "sd": v.std(ddof=1) if len(v) > 1 else np.nan,
-                         "min": v.min(), "max": v.max()})
-    return pd.DataFrame(rows)
+    return over_seeds(runs, METHODS, METRICS)
 
 
 def verdict(summary: pd.DataFrame) -> str:

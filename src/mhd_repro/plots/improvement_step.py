@@ -18,7 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-from ..analysis.improvement_step import METHODS, REFERENCE  # noqa: E402
+from ..analysis.improvement_step import BAND, METHODS, REFERENCE  # noqa: E402
 from ..analysis.runs import add_run_arguments, parse_runs  # noqa: E402
 from ..cases import CASE_KEYS, method_label  # noqa: E402
 from .baselines import COLOURS  # noqa: E402
@@ -35,10 +35,10 @@ def improvement_step_figure(curves) -> plt.Figure:
                                  constrained_layout=True)
         for ax, case in zip(axes, CASE_KEYS):
             name, algorithm, *_ = case_title(case)
-            own = curves[curves.case.isin([case, f"{case}_band", REFERENCE])]
+            own = curves[curves.case.isin([case, BAND[case], REFERENCE])]
             mean_and_range(ax, curves[curves.case == case], "mean_cost", COLOURS[case],
                            "paper's step (Eqs. 11-12), mean")
-            mean_and_range(ax, curves[curves.case == f"{case}_band"], "mean_cost",
+            mean_and_range(ax, curves[curves.case == BAND[case]], "mean_cost",
                            COLOURS[case], "exploration band, mean", ls="-.", alpha=0.08)
             mean_and_range(ax, reference, "mean_cost", COLOURS[REFERENCE],
                            f"{method_label(REFERENCE)}, mean", ls="--", alpha=0.0)
