@@ -20,6 +20,7 @@ include: "workflow/rules/figures.smk"
 include: "workflow/rules/seeds.smk"
 include: "workflow/rules/sweeps.smk"
 include: "workflow/rules/baselines.smk"
+include: "workflow/rules/model_errors.smk"
 include: "workflow/rules/diagnosis.smk"
 
 

@@ -31,6 +31,11 @@ limits:
 
 actual_plant:                  # spec section 2: the plant the on-line phase flies
   recombination_factor: 1.6    # beta_actual / beta_nominal
+  # Further model errors (our addition, `model_errors` below); these values are none of them.
+  sensor_noise: [0.0, 0.0, 0.0, 0.0]   # relative sd of the sensed rho, v, P, n_e (log-normal)
+  recombination_drift: 0.0     # change of the factor over the first drift_passes passes (linear, then held)
+  drift_passes: 750
+  load_factor_spread: 0.0      # each leg flies k + spread x U(-1, 1), unsensed
 
 cost:                          # Eq. 3 / Table I, spec section 3
   exit_mach_target: 1.5        # M_e
@@ -127,6 +132,21 @@ baselines:                     # `snakemake baselines` (our addition): simpler u
     alpha: 0.602               # Spall's (1998) exponents
     gamma: 0.101
     stability: 18              # A, 10% of the ~180 gradient estimates (Spall)
+
+model_errors:                  # `snakemake model_errors` (our addition): every method on each family, the experiment's actual_plant with these values replaced
+  reference: {}                # recombination x1.6 alone: the runs of `all` and `baselines`, reused
+  sensor_noise:                # what real probes read: wall pressure transducers and velocity (Pitot/time of flight) ~1%, density
+    sensor_noise: [0.02, 0.01, 0.01, 0.2]   # inferred from P and T ~2%, n_e from microwave interferometry or probes ~20%
+  recombination_drift:         # electrode ablation and seed/contaminant build-up raise the effective recombination and
+    recombination_drift: 0.4   # attachment as the flight goes on: x1.6 at the first pass to x2.0 at the 750th (then held);
+    drift_passes: 750          # the optimum and the gap are against the plant at the end (x2.0, the sweep's optimum)
+  load_disturbance:            # the vehicle's electrical demand switches between legs as its systems cycle: k = 0.5 +- 0.1
+    load_factor_spread: 0.1    # per leg, not in w, so the same (w, alpha) gives other outcomes; verified at k = 0.5
+
+sac:                           # `snakemake model_errors` (our addition): SAC from scratch (Stable-Baselines3 defaults, the optional extra
+  seeds: [0, 1, 2, 3, 4]       # [sac], baselines/sac.py) on the reference family, read at 750 passes and at its end
+  passes: 1050                 # about the largest budget whose five seeds fit in 15 min on 2 cores (README "Model errors of several kinds")
+  evaluate_every: 150          # passes between checks of its policy on the 9 points
 
 new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "The new improvement step"): the experiment's `online` with these values replaced
   improvement: {rule: exploration_band}   # the step alone: each case keeps the paper's schedule

@@ -183,3 +183,52 @@ def test_the_readme_example_runs(config):
     # well above M_e = 1.5 (more recombination, less interaction)
     assert float(printed[1]) == pytest.approx(1.843, abs=2e-3)
     assert float(printed[2]) == pytest.approx(4.050, abs=2e-3)
+
+
+# --- what off-the-shelf agents expect (issue 17) -----------------------------------------
+def _agent_env(config, kind="actual", flight="envelope"):
+    return ChannelEnv(config, kind, flight, observation="standardised", action="normalised")
+
+
+@pytest.mark.parametrize("flight_kind", ChannelEnv.FLIGHTS)
+def test_check_env_passes_the_agent_options_without_the_space_warnings(flight_kind):
+    env = gymnasium.make("mhd_repro/Channel-v0", plant="actual", flight=flight_kind,
+                         observation="standardised", action="normalised")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    messages = [str(w.message) for w in caught]
+    assert not any(e in m for m in messages for e in EXPECTED_WARNINGS), messages
+
+
+@pytest.mark.parametrize("altitude, mach, current", [(30.0, 8.0, 11.0), (33.0, 7.2, 40.0)])
+def test_the_agent_options_fly_the_same_pass_and_say_the_section(config, altitude, mach,
+                                                                  current):
+    raw, agent = ChannelEnv(config, "actual"), _agent_env(config)
+    rng = np.random.default_rng(2)
+    log_alpha = np.log(current) + uniform_log_alpha() + 0.3 * rng.standard_normal((4, 5))
+    lo, hi = raw.action_space.low, raw.action_space.high
+    normalised = 2.0 * (log_alpha - lo) / (hi - lo) - 1.0
+    options = {"altitude_km": altitude, "mach": mach}
+    states, raw_rewards, raw_info = episode(raw, lambda i: log_alpha[i], options=options)
+    obs, rewards, info = episode(agent, lambda i: normalised[i], options=options)
+    # the reward sum is still -J of the pass, and the episode the same
+    np.testing.assert_allclose(rewards, raw_rewards, rtol=1e-12)
+    assert info["exit_mach"] == pytest.approx(raw_info["exit_mach"], rel=1e-12)
+    # the one-hot says the section the next action sets; none after the last
+    onehot = obs[:, 4:]
+    assert onehot.shape[1] == 4
+    for k in range(len(rewards)):
+        np.testing.assert_array_equal(onehot[k], np.eye(4)[k])
+    np.testing.assert_array_equal(onehot[-1], np.zeros(4))
+    # log states standardised by the sensor's statistics: order one (raw n_e is ~1e17)
+    assert np.all(np.abs(obs[:, :4]) <= ChannelEnv.CLIP)
+    if not info["choked"]:
+        assert np.all(np.abs(obs[:, :4]) < 3.0), obs
+
+
+def test_unknown_agent_options_are_refused(config):
+    with pytest.raises(ValueError, match="unknown observation 'scaled'"):
+        ChannelEnv(config, observation="scaled")
+    with pytest.raises(ValueError, match="unknown action 'alpha'"):
+        ChannelEnv(config, action="alpha")

@@ -42,14 +42,16 @@ def test_the_package_overrides_what_the_environment_asks_for():
     assert seen["env"] == {**numerics.SETTINGS, "NPY_DISABLE_CPU_FEATURES": None}
 
 
-def test_libraries_loaded_before_the_package_are_reported():
-    code = ("import warnings, numpy, torch; torch.sigmoid(torch.ones(3)); "
-            "warnings.simplefilter('error'); import mhd_repro")
+def test_libraries_loaded_before_the_package_are_reported_by_check_not_at_import():
+    # The ordinary import order of a Gymnasium user (gymnasium loads numpy first) prints
+    # nothing, even with every warning an error; check() (and every stage, below) says it.
+    code = ("import warnings; warnings.simplefilter('error'); import gymnasium, numpy, torch; "
+            "torch.sigmoid(torch.ones(3)); import mhd_repro.gym_env; "
+            "from mhd_repro import numerics; print(numerics.check())")
     done = probe(code, ATEN_CPU_CAPABILITY="avx2")
-    assert done.returncode != 0
-    last = done.stderr.strip().splitlines()[-1]
-    assert "RuntimeWarning" in last and "import mhd_repro before numpy and torch" in last
-    assert "torch's CPU capability is AVX2" in last
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert "torch's CPU capability is AVX2" in done.stdout
 
 
 def test_this_test_process_runs_the_portable_paths():

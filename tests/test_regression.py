@@ -179,3 +179,25 @@ def test_every_figure_and_table_is_built(fresh):
                  "improvement_step"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()
+
+
+# --- the model-error map (`snakemake model_errors`, outside the fresh run) --------------
+FAMILY_PINS = [(family, method) for family in ("sensor_noise", "recombination_drift",
+                                               "load_disturbance")
+               for method in ("simultaneous", "model_based")]
+"""One real instance per family and kind of stage, rerun in the fresh copy after `all`
+and `baselines` and compared with the committed run byte for byte (the whole map is 240
+runs, about 40 minutes: `snakemake model_errors`, outside the suite)."""
+
+
+def test_each_model_error_family_reruns_to_its_committed_runs(fresh):
+    paths = [f"results/model_errors/{family}/seed0/{method}/metrics.json"
+             for family, method in FAMILY_PINS]
+    if fresh.committed(paths[0]) is None:
+        pytest.skip("results/model_errors are not committed yet")
+    workflow_run.snakemake(fresh.root, "-c2", *paths, "--forcerun", "model_error_online",
+                           "model_error_baseline")
+    for path in paths:
+        for name in ("metrics.json", "flight_log.csv"):
+            file = path.replace("metrics.json", name)
+            assert fresh.read(file) == fresh.committed(file), file

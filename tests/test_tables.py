@@ -173,7 +173,8 @@ def test_tables_command(tmp_path):
 
 
 @pytest.mark.parametrize("table", ["table1_cost_weights", "results", "seeds", "claims",
-                                   "baselines", "improvement_diagnosis", "improvement_step"])
+                                   "baselines", "improvement_diagnosis", "improvement_step",
+                                   "model_errors"])
 def test_readme_embeds_the_committed_tables(table):
     # The README carries a copy of each Markdown table between markers; it must be the
     # committed one, so the README never shows numbers the results do not have.

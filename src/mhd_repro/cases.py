@@ -69,6 +69,9 @@ PAPER_TABLE_I = {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
 
 
 BASELINES = {"model_based": "model-based redesign", "spsa": "SPSA (model-free)"}
+OFF_THE_SHELF = {"sac": "SAC (Stable-Baselines3, from scratch)"}
+"""Off-the-shelf deep RL agents through the Gymnasium environment (baselines/sac.py):
+rows of the model-error table, on the reference family."""
 """The baselines at equal passes (``baselines/``): method name (configs, paths, the
 command line) -> the tables' row name."""
 
@@ -92,6 +95,8 @@ def method_label(method: str) -> str:
     simultaneous, exploration band``, ``SPSA (model-free)``."""
     if method in NEW_STEP:
         return f"{CASES[NEW_STEP[method]].label}, exploration band"
+    if method in OFF_THE_SHELF:
+        return OFF_THE_SHELF[method]
     return CASES[method].label if method in CASES else BASELINES[method]
 
 

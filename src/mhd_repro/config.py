@@ -88,6 +88,37 @@ class Limits:
 class ActualPlant:
     recombination_factor: float
     """beta_actual / beta_nominal: the model error of spec section 2."""
+    sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """Relative sd of the sensed rho, v, P, n_e (log-normal, each reading its own draw):
+    the controllers, Q networks, predictors and verification read w x exp(sd N(0, 1));
+    the plant flies the true w (physics/model_error.py)."""
+    recombination_drift: float = 0.0
+    """Change of ``recombination_factor`` over the first ``drift_passes`` passes of a
+    flight, linear, then held: the plant at the flight's end has factor + drift."""
+    drift_passes: int = 750
+    """Passes over which the recombination factor drifts."""
+    load_factor_spread: float = 0.0
+    """Each leg of the flight flies load factor k + spread x U(-1, 1), unsensed (drawn per
+    seed, the same for every method); the verification is at k."""
+
+    @property
+    def end_factor(self) -> float:
+        """The recombination factor at the end of the drift (the gap's yardstick)."""
+        return self.recombination_factor + self.recombination_drift
+
+    @property
+    def departures(self) -> dict:
+        """The model errors beyond the recombination factor, {} if none (the metrics say
+        which a run flew)."""
+        out = {}
+        if any(self.sensor_noise):
+            out["sensor_noise"] = list(self.sensor_noise)
+        if self.recombination_drift:
+            out["recombination_drift"] = self.recombination_drift
+            out["drift_passes"] = self.drift_passes
+        if self.load_factor_spread:
+            out["load_factor_spread"] = self.load_factor_spread
+        return out
 
 
 @dataclass(frozen=True)
@@ -427,6 +458,22 @@ def check(data: dict[str, Any]) -> None:
         raise ConfigError(f"config key '{key}': {error.message}")
     if data["channel"]["groups"] % (data["channel"]["sensors"] - 1):
         raise ConfigError("config key 'channel.groups': must divide into the sections")
+    _check_model_error(data["actual_plant"], data["channel"]["load_factor"])
+
+
+def _check_model_error(actual: dict[str, Any], load_factor: float) -> None:
+    """The checks of the model errors across keys: the plant stays in its valid range."""
+    end = actual["recombination_factor"] + actual.get("recombination_drift", 0.0)
+    if end <= 0:
+        raise ConfigError(
+            f"config key 'actual_plant.recombination_drift': the recombination factor at the "
+            f"drift's end, {actual['recombination_factor']} + "
+            f"{actual.get('recombination_drift', 0.0)} = {end:g}, must be positive")
+    spread = actual.get("load_factor_spread", 0.0)
+    if spread and not (0 < load_factor - spread and load_factor + spread < 1):
+        raise ConfigError(
+            f"config key 'actual_plant.load_factor_spread': the load factor {load_factor} "
+            f"+- {spread} must stay inside (0, 1), the generator's range")
 
 
 def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
@@ -515,7 +562,7 @@ def from_mapping(data: dict[str, Any]) -> Config:
         gas=_build(Gas, data["gas"]),
         plasma=_build(Plasma, data["plasma"]),
         limits=_build(Limits, data["limits"]),
-        actual_plant=_build(ActualPlant, data["actual_plant"]),
+        actual_plant=_build(ActualPlant, _tuples(data["actual_plant"])),
         cost=_build(Cost, data["cost"]),
         integrator=_build(Integrator, data["integrator"]),
         envelope=_build(Envelope, _tuples(data["envelope"])),

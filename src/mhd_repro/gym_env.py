@@ -39,13 +39,22 @@ class ChannelEnv(gymnasium.Env):
         section 6, ``online.flight.trajectory``): legs of ``online.leg_steps`` passes,
         Mach 7.2 -> 8.8 then back, one altitude per leg; a seeded reset restarts it.
 
-    Observation: w_i = [rho (kg/m^3), v (m/s), P (Pa), n_e (1/m^3)], float64 (4,), in SI
-    units as the plant uses them; bounds (0, inf): the model sets no upper limit. Where
-    the flow chokes the last observation is the state at the choke (M = M_choke).
-
-    Action: log alpha_i, float64 (5,), in [log ALPHA_MIN, log current_max]: one weight at
-    current_max already gives the largest current at its centre (Eq. 4 then clamps).
-    Actions outside are clipped to the box; a wrong shape or a non-finite value raises.
+    observation : {"raw", "standardised"}
+        "raw": w_i = [rho (kg/m^3), v (m/s), P (Pa), n_e (1/m^3)], float64 (4,), in SI
+        units as the plant uses them; bounds (0, inf): the model sets no upper limit.
+        "standardised" (what off-the-shelf agents expect): (log w_i - mean) / sd with the
+        mean and sd of log w at sensor i over passes of the nominal model
+        (:func:`log_state_statistics`), clipped to [-10, 10], then the section the next
+        action sets, one-hot (4,): float64 (8,). n_e spans 1e12-1e18 1/m^3 along the
+        channel beside rho near 1e-2 kg/m^3; logs put them on one scale, and the one-hot
+        tells a single policy which section it is setting. After the last step (or at a
+        choke) the one-hot is all zeros.
+        Where the flow chokes the last observation is the state at the choke (M = M_choke).
+    action : {"log_alpha", "normalised"}
+        "log_alpha": log alpha_i, float64 (5,), in [log ALPHA_MIN, log current_max]: one
+        weight at current_max already gives the largest current at its centre (Eq. 4 then
+        clamps). "normalised": the same box mapped linearly onto [-1, 1].
+        Actions outside are clipped to the box; a wrong shape or a non-finite value raises.
 
     Reward: -U_i, the section's utility (Eq. 3); the exit terms (exit-Mach error, or the
     choke penalty where the flow chokes) sit in the last step. An episode terminates at
@@ -61,22 +70,39 @@ class ChannelEnv(gymnasium.Env):
     metadata = {"render_modes": []}
     FLIGHTS = ("envelope", "trajectory")
 
+    OBSERVATIONS = ("raw", "standardised")
+    ACTIONS = ("log_alpha", "normalised")
+    CLIP = 10.0
+    """Standardised observations are clipped to +-CLIP (a choke's state can be far out)."""
+
     def __init__(self, config: Config | str | Path | None = None, plant: str = "nominal",
-                 flight: str = "envelope"):
+                 flight: str = "envelope", observation: str = "raw",
+                 action: str = "log_alpha"):
         self.config = config if isinstance(config, Config) else load_config(config)
         self.plant = Plant(self.config, plant)
-        if flight not in self.FLIGHTS:
-            raise ValueError(f"unknown flight '{flight}': choose one of "
-                             f"{', '.join(self.FLIGHTS)}")
-        self.flight = flight
+        for name, value, known in (("flight", flight, self.FLIGHTS),
+                                   ("observation", observation, self.OBSERVATIONS),
+                                   ("action", action, self.ACTIONS)):
+            if value not in known:
+                raise ValueError(f"unknown {name} '{value}': choose one of {', '.join(known)}")
+        self.flight, self.observation, self.action = flight, observation, action
         self.sections = self.config.channel.sensors - 1
         lim = self.config.limits
         # only its fixed Gaussian layer is used: the currents of a given log alpha (Eq. 4)
         self._basis = Controller(torch.Generator(), groups=self.config.groups_per_section,
                                  current_max=lim.current_max)
-        self.observation_space = spaces.Box(0.0, np.inf, (4,), np.float64)
-        self.action_space = spaces.Box(np.log(ALPHA_MIN), np.log(lim.current_max),
-                                       (N_BASIS,), np.float64)
+        self._log_alpha_box = (np.log(ALPHA_MIN), np.log(lim.current_max))
+        if observation == "raw":
+            self.observation_space = spaces.Box(0.0, np.inf, (4,), np.float64)
+        else:
+            self._mean, self._sd = log_state_statistics(self.config)
+            low = np.r_[np.full(4, -self.CLIP), np.zeros(self.sections)]
+            high = np.r_[np.full(4, self.CLIP), np.ones(self.sections)]
+            self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        if action == "log_alpha":
+            self.action_space = spaces.Box(*self._log_alpha_box, (N_BASIS,), np.float64)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, (N_BASIS,), np.float64)
         self._trajectory: Trajectory | None = None
         self._time_step = 0
         self._done = True   # no episode until reset()
@@ -112,7 +138,18 @@ class ChannelEnv(gymnasium.Env):
         self._altitude, self._mach = self._condition(options)
         self._state = self.plant.inlet(self._altitude, self._mach)
         self._section, self._done = 0, False
-        return self._state[0].copy(), self._info()
+        return self._observe(self._state[0]), self._info()
+
+    def _observe(self, w: np.ndarray) -> np.ndarray:
+        """The observation of state ``w`` (4,) read at sensor ``self._section``."""
+        if self.observation == "raw":
+            return w.copy()
+        onehot = np.zeros(self.sections)
+        if self._section < self.sections and not self._done:
+            onehot[self._section] = 1.0
+        row = min(self._section, self.sections)
+        z = np.clip((np.log(w) - self._mean[row]) / self._sd[row], -self.CLIP, self.CLIP)
+        return np.r_[z, onehot]
 
     def _info(self) -> dict:
         return {"altitude_km": self._altitude, "mach": self._mach, "section": self._section}
@@ -125,6 +162,9 @@ class ChannelEnv(gymnasium.Env):
             raise ValueError(f"action must be a finite log alpha of shape "
                              f"{self.action_space.shape}, got {action!r}")
         z = np.clip(action, self.action_space.low, self.action_space.high)
+        if self.action == "normalised":
+            lo, hi = self._log_alpha_box
+            z = lo + (z + 1.0) * 0.5 * (hi - lo)
         currents = section_currents(self._basis, z[None])
         state, utility, choked, x_choke = self.plant.section(self._state, currents,
                                                               self._section)
@@ -138,7 +178,26 @@ class ChannelEnv(gymnasium.Env):
             info["x_choke"] = float(x_choke[0])
         if terminated:
             info["exit_mach"] = float(mach_number(state[0], self.plant.gamma))
-        return state[0].copy(), float(-utility[0]), terminated, False, info
+        return self._observe(state[0]), float(-utility[0]), terminated, False, info
+
+
+def log_state_statistics(config: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(sensors, 4) mean and sd of log w at each sensor, from the nominal model's passes
+    at the envelope's corners and centre under uniform currents of 1, 11 and 60 A/m^2
+    (the observation's standardisation: fixed by the config, the same for every seed and
+    never fitted on the actual plant). The sd is floored at 0.05 (the inlet's n_e is the
+    same everywhere)."""
+    plant = Plant(config, "nominal")
+    env = config.envelope
+    alt = np.array([env.altitude_km[0], env.altitude_km[0], env.altitude_km[1],
+                    env.altitude_km[1], np.mean(env.altitude_km)])
+    mach = np.array([env.mach[0], env.mach[1], env.mach[0], env.mach[1], np.mean(env.mach)])
+    currents = np.array([1.0, 11.0, 60.0])
+    groups = config.channel.groups
+    inlet = np.repeat(plant.inlet(alt, mach), len(currents), axis=0)
+    profile = np.repeat(np.tile(currents, len(alt))[:, None], groups, axis=1)
+    states = np.log(plant.run(inlet, profile).sensor_states)     # (passes, sensors, 4)
+    return np.nanmean(states, axis=0), np.maximum(np.nanstd(states, axis=0), 0.05)
 
 
 gymnasium.register(id="mhd_repro/Channel-v0", entry_point=ChannelEnv)

@@ -52,7 +52,6 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
-import warnings
 
 import_order_hint = "import mhd_repro before numpy and torch"
 
@@ -77,20 +76,17 @@ MKL_CBWR_COMPATIBLE_STRICT = 0x10003
 def configure() -> None:
     """Force the portable settings into this process's environment (and its children's).
 
-    Warns if numpy or torch were imported before: they read these variables when they load.
+    numpy or torch imported before keep the code paths they loaded with. That is said
+    nowhere at import: a library user (``import gymnasium`` loads numpy first) computes
+    correctly, only perhaps not to the same last bit on another CPU, and a warning on
+    every import would teach users to ignore warnings. What refuses is the workflow's:
+    every stage calls :func:`require` before it computes; :func:`check` tells anyone.
     """
-    loaded = [name for name in ("numpy", "torch") if name in sys.modules]
     for name in CLEARED:
         os.environ.pop(name, None)
     os.environ.update(SETTINGS)
     if "OPENBLAS_CORETYPE" not in os.environ and {"avx2", "fma"} <= cpu_flags():
         os.environ["OPENBLAS_CORETYPE"] = OPENBLAS_CORE
-    if loaded:
-        problems = check()
-        if problems:
-            warnings.warn(f"{', '.join(loaded)} loaded before mhd_repro, so their arithmetic "
-                          f"may differ across CPUs ({'; '.join(problems)}): "
-                          f"{import_order_hint}", RuntimeWarning, stacklevel=3)
 
 
 def cpu_flags() -> set[str]:

@@ -54,6 +54,11 @@ properties:
     required: [recombination_factor]
     properties:
       recombination_factor: {$ref: "#/definitions/positive"}
+      # The model-error families (`model_errors`, physics/model_error.py); 0 is none.
+      sensor_noise: {type: array, items: {type: number, minimum: 0, maximum: 1}, minItems: 4, maxItems: 4}
+      recombination_drift: {type: number}      # end factor checked positive by the package
+      drift_passes: {type: integer, minimum: 1}
+      load_factor_spread: {type: number, minimum: 0}   # k +- spread checked inside (0, 1)
   cost:
     type: object
     additionalProperties: false
@@ -220,6 +225,42 @@ properties:
           alpha: {$ref: "#/definitions/positive"}
           gamma: {$ref: "#/definitions/nonnegative"}
           stability: {$ref: "#/definitions/nonnegative"}
+  model_errors:
+    # `snakemake model_errors`: each family is the experiment with these actual_plant keys
+    # replaced (the workflow applies them and checks the result). A family's name is its
+    # kind: one of these, each with its own keys.
+    type: object
+    additionalProperties: false
+    properties:
+      reference: {type: object, additionalProperties: false, properties: {}}
+      sensor_noise:
+        type: object
+        additionalProperties: false
+        required: [sensor_noise]
+        properties:
+          sensor_noise: {$ref: "#/properties/actual_plant/properties/sensor_noise"}
+      recombination_drift:
+        type: object
+        additionalProperties: false
+        required: [recombination_drift]
+        properties:
+          recombination_drift: {type: number}
+          drift_passes: {type: integer, minimum: 1}
+      load_disturbance:
+        type: object
+        additionalProperties: false
+        required: [load_factor_spread]
+        properties:
+          load_factor_spread: {$ref: "#/definitions/nonnegative"}
+  sac:
+    # `snakemake model_errors`: SAC from scratch on the reference family (baselines/sac.py).
+    type: object
+    additionalProperties: false
+    required: [seeds, passes, evaluate_every]
+    properties:
+      seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
+      passes: {type: integer, minimum: 1}
+      evaluate_every: {type: integer, minimum: 1}
   new_step:
     # Keys of the `online` section, replaced in the new-step runs (`snakemake baselines`);
     # the workflow applies them to the experiment's config and checks the result.

@@ -48,7 +48,7 @@ def observed(plant: Plant, episode) -> dict[int, Transitions]:
     """Each section's transition in one pass (sections past a choke give none)."""
     out = {}
     for i in range(episode.utility.shape[1]):
-        w, w_next = episode.states[:, i], episode.states[:, i + 1]
+        w, w_next = episode.readings[:, i], episode.readings[:, i + 1]
         if np.all(np.isfinite(w_next)):
             out[i] = (w, episode.log_alpha[:, i], w_next,
                       section_integral(plant, i, w_next, episode.utility[:, i]))

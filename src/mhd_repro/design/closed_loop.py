@@ -29,6 +29,14 @@ class Rollout:
     x_choke: np.ndarray
     """(batch,) choke position from the inlet, m; NaN if not choked."""
     start: int = 0
+    sensed: np.ndarray | None = None
+    """(batch, sensors, 4) what the sensors read (physics/model_error.py), if noisy."""
+
+    @property
+    def readings(self) -> np.ndarray:
+        """(batch, sensors, 4) w as the sensors read it: what anything that learns sees
+        (the true ``states`` without sensor noise)."""
+        return self.states if self.sensed is None else self.sensed
 
     @property
     def cost_to_go(self) -> np.ndarray:
@@ -69,7 +77,8 @@ def section_currents(controller: Controller, log_alpha: np.ndarray) -> np.ndarra
 
 
 def rollout(plant: Plant, controllers: list[Controller], state: np.ndarray, start: int = 0,
-            log_alpha_offset: np.ndarray | None = None) -> Rollout:
+            log_alpha_offset: np.ndarray | None = None,
+            sensor_noise: np.ndarray | None = None) -> Rollout:
     """Fly passes through sections start..end under the controllers.
 
     Parameters
@@ -83,6 +92,9 @@ def rollout(plant: Plant, controllers: list[Controller], state: np.ndarray, star
     log_alpha_offset : ndarray, shape (batch, sections, N), optional
         Added to each controller's log alpha: exploration (log(1 + eps), Eqs. 8-9) or the
         off-line design's perturbation (0.3 N(0, 1)).
+    sensor_noise : ndarray, shape (batch, sensors, 4), optional
+        Each sensor reads w times this (``ModelError.flight_noise``): the controllers act
+        on the readings, the plant flies the true states.
     """
     sections = len(controllers)
     per = plant.config.groups_per_section
@@ -101,7 +113,8 @@ def rollout(plant: Plant, controllers: list[Controller], state: np.ndarray, star
         if len(rows) == 0:
             break
         w = states[rows, i]
-        z = policy_log_alpha(controllers[i], w)
+        z = policy_log_alpha(controllers[i], w if sensor_noise is None
+                             else w * sensor_noise[rows, i])
         if log_alpha_offset is not None:
             z = z + log_alpha_offset[rows, i]
         j = section_currents(controllers[i], z)
@@ -113,4 +126,5 @@ def rollout(plant: Plant, controllers: list[Controller], state: np.ndarray, star
         choked[rows[ch]] = True
         x_choke[rows[ch]] = xc[ch]
         alive[rows[ch]] = False
-    return Rollout(states, log_alpha, currents, utility, choked, x_choke, start)
+    sensed = None if sensor_noise is None else states * sensor_noise
+    return Rollout(states, log_alpha, currents, utility, choked, x_choke, start, sensed)

@@ -55,8 +55,8 @@ class Transition:
 
 def transition(episode: Rollout, section: int) -> Transition:
     """T(section) of a one-pass episode (Eq. 16)."""
-    w_next = episode.states[0, section + 1]
-    return Transition(episode.states[0, section], episode.log_alpha[0, section],
+    w_next = episode.readings[0, section + 1]
+    return Transition(episode.readings[0, section], episode.log_alpha[0, section],
                       float(episode.utility[0, section]),
                       w_next if np.all(np.isfinite(w_next)) else None)
 

@@ -41,6 +41,7 @@ from .levenberg_marquardt import (Damping, flat_parameters, functional, jacobian
                                    lm_step, set_flat_parameters)
 from ..design.networks import Controller, QNetwork, tensor as t
 from ..design.offline import load_design
+from ..physics.model_error import ModelError
 from ..physics.plant import Plant
 from ..portable import sqrt
 from ..progress import Progress, log
@@ -66,7 +67,7 @@ def monte_carlo_samples(episode: Rollout, explored: int) -> dict[int, Sample]:
     (the exit cost and any choking penalty sit in the utility of the last section flown).
     """
     ctg = episode.cost_to_go[0]
-    return {i: Sample(episode.states[0, i], episode.log_alpha[0, i], float(ctg[i]))
+    return {i: Sample(episode.readings[0, i], episode.log_alpha[0, i], float(ctg[i]))
             for i in range(explored, episode.utility.shape[1]) if np.isfinite(ctg[i])}
 
 
@@ -94,8 +95,11 @@ class Learner:
     """The run's random stream (:func:`case_rng`): the flight, then the exploration."""
     steps: int
     """Time steps (passes) of the run."""
+    model_error: ModelError = field(init=False)
+    """The actual plant as the flight meets it: each pass's plant, the sensors' noise."""
     plant: Plant = field(init=False)
-    """The actual plant every pass flies."""
+    """The actual plant the verification flies (every pass's, unless the model error
+    varies it: ``model_error.flight_plant``)."""
     damping: list[Damping] = field(init=False)
     """The LM damping of each Q network, carried from step to step."""
     trajectory: Trajectory = field(init=False)
@@ -105,6 +109,8 @@ class Learner:
     atmosphere once per trajectory, not once per pass (see :meth:`inlet`)."""
     point_inlets: np.ndarray = field(init=False)
     """(9, 4) the inlet states of the verification points."""
+    point_noise: np.ndarray | None = field(init=False)
+    """The verification's sensor noise (one draw per run), or None."""
     progress: Progress = field(init=False)
     """The stderr progress line, one count per time step."""
     initial: dict | None = field(default=None, init=False)
@@ -126,11 +132,13 @@ class Learner:
     """Wall clock at construction, s (for the closing log line only)."""
 
     def __post_init__(self):
-        self.plant = Plant(self.config, "actual")
+        self.model_error = ModelError(self.config, self.steps)
+        self.plant = self.model_error.verification_plant
         floor = self.config.online.damping_floor
         self.damping = [Damping(mu=1.0, floor=floor) for _ in self.q_networks]
         self.trajectory = trajectory(self.config, self.steps, self.rng)
         self.point_inlets = self.plant.inlet(*self.config.verification.points())
+        self.point_noise = self.model_error.check_noise(len(self.point_inlets))
         self.progress = Progress(range(self.steps), self.steps, f"[{self.name}] step", every=2.0)
 
     def start(self) -> Learner:
@@ -164,7 +172,8 @@ class Learner:
                                                   self.config.exploration, explore)
             offset = offset[None]
         alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
-        episode = rollout(self.plant, self.controllers, self.inlet(self.step), 0, offset)
+        episode = rollout(self.model_error.flight_plant(self.step), self.controllers,
+                          self.inlet(self.step), 0, offset, self.model_error.flight_noise(1))
         exit_mach = float(rollout_exit_mach(episode, self.plant)[0])
         self.flight_log.append({"step": self.step, "altitude_km": float(alt), "mach": float(mach),
                                 "explored_section": explored + 1, "exit_mach": exit_mach,
@@ -261,7 +270,8 @@ class Learner:
     # -- verification (Eq. 19) on the 9 points of Eq. 20 ------------------------------
     def check_points(self) -> dict:
         """Exit Mach and cost at the 9 points, actual plant, no exploration."""
-        r = rollout(self.plant, self.controllers, self.point_inlets)
+        r = rollout(self.plant, self.controllers, self.point_inlets,
+                    sensor_noise=self.point_noise)
         exit_mach = rollout_exit_mach(r, self.plant)
         return {"rollout": r, "exit_mach": exit_mach, "cost": r.cost,
                 "report_exit_mach": float(exit_mach[self.config.verification.report_index()]),
@@ -279,7 +289,7 @@ class Learner:
         for i, q in enumerate(self.q_networks):
             reached = np.isfinite(ctg[:, i])
             with torch.no_grad():
-                net = q(t(r.states[reached, i]), t(r.log_alpha[reached, i])).numpy()
+                net = q(t(r.readings[reached, i]), t(r.log_alpha[reached, i])).numpy()
             self.verification.append({"step": self.step, "sensor": i + 1,
                                       "actual_q": float(ctg[reached, i].mean()),
                                       "network_q": float(net.mean()),

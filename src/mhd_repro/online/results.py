@@ -8,8 +8,10 @@ baselines' stage (which flies none of them) depends on no case module.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import torch
 
@@ -35,7 +37,7 @@ def finish(learner: Learner) -> dict:
     k = learner.config.verification.report_index()
     profiles = {name: learner.plant.profile(alt[k], mach[k], check["rollout"].currents[k])
                 for name, check in (("before", initial), ("after", final))}
-    return {
+    metrics = {
         "case": learner.name, "steps": learner.step, "step_limit": learner.step_limit,
         "seed": learner.config.seed,
         "verification_points": {"altitude_km": alt.tolist(), "mach": mach.tolist()},
@@ -52,6 +54,27 @@ def finish(learner: Learner) -> dict:
         "curve": learner.curve,
         "choked_episodes": int(sum(r["choked"] for r in learner.flight_log)),
     }
+    if learner.model_error.departures:
+        # Which model error beyond the recombination factor flew (the run lists check it).
+        metrics["model_error"] = learner.model_error.departures
+    return metrics
+
+
+def _check_optimum_plant(optimum, plant: Plant, optimum_dir: Path) -> None:
+    """Refuse an optimum of another plant: its currents flown on ``plant`` (the one the
+    verification flies) must give the cost it records (a drifting plant's run wants the
+    optimum at the drift's end, config ``actual_plant``)."""
+    points = optimum.metrics["plants"]["actual"]["points"]
+    alt = [p["altitude_km"] for p in points]
+    mach = [p["mach"] for p in points]
+    currents = np.stack([optimum.profile("actual", a, m) for a, m in zip(alt, mach)])
+    cost = float(np.mean(plant.fly(alt, mach, currents).cost))
+    recorded = optimum.metrics["plants"]["actual"]["mean_cost"]
+    if not math.isclose(cost, recorded, rel_tol=1e-6, abs_tol=1e-9):
+        raise ValueError(
+            f"{optimum_dir}: its optimum's currents cost {cost:.6f} on the plant this run "
+            f"verifies on, not the {recorded:.6f} it records: an optimum of another plant "
+            f"(recombination factor {plant.config.actual_plant.recombination_factor:g}?)")
 
 
 def add_optimum(metrics: dict, plant: Plant, optimum_dir: Path) -> None:
@@ -59,6 +82,7 @@ def add_optimum(metrics: dict, plant: Plant, optimum_dir: Path) -> None:
     the gap to it the run closed (:func:`mhd_repro.cases.gap_closed`), into a run's
     metrics."""
     optimum = load_optimum(optimum_dir)
+    _check_optimum_plant(optimum, plant, optimum_dir)
     rp = metrics["report_point"]
     currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
     rp["profiles"]["optimum"] = plant.profile(rp["altitude_km"], rp["mach"], currents)

@@ -1,0 +1,170 @@
+# Model errors (`snakemake model_errors`, outside `all` like `sweep` and `baselines`):
+# every method (Cases 1-3 with the paper's step and with the exploration band, the
+# model-based redesign, SPSA) on each family of the config's `model_errors`, over the
+# config's seeds, from the seeds' off-line designs. A family is the experiment with some
+# actual_plant values replaced (physics/model_error.py); each (family, seed, method) is
+# its own job, the same command as its rule of `all` or `baselines` with the family's
+# values set on the command line. Reused, never recomputed: the designs and Q inits
+# (seeds.smk), the optima (the main one; the sweep's at a drift's end factor) and the
+# reference family's runs (those of `all` and `baselines`).
+
+include: "model_errors_common.smk"
+
+
+wildcard_constraints:
+    family="|".join(NEW_FAMILIES) or "^$",
+
+
+use rule online as model_error_online with:
+    message:
+        "Model error {wildcards.family}, seed {wildcards.seed}: on-line Q-learning, "
+        "{wildcards.case} case"
+    input:
+        **inherited_input("online", design=lambda w: seed_design(w.seed),
+                          q_networks=lambda w: seed_q_networks(w.seed),
+                          optimum=lambda w: family_optimum(w.family),
+                          optimum_currents=lambda w: family_optimum_currents(w.family)),
+    output:
+        metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/metrics.json",
+        verification=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/verification.csv",
+        flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/flight_log.csv",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/networks.pt",
+    params:
+        overrides=lambda w: family_overrides(w.seed, w.family, w.case),
+        values=lambda w: family_sections("online", w.seed, w.family, w.case),
+    log:
+        "logs/model_errors/{family}/seed{seed}/{case}.log",
+    benchmark:
+        "benchmarks/model_errors/{family}/seed{seed}/{case}.tsv"
+
+
+use rule model_error_online as model_error_band with:
+    message:
+        "Model error {wildcards.family}, seed {wildcards.seed}: on-line Q-learning, "
+        "{wildcards.case} case, with the exploration band"
+    output:
+        metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/metrics.json",
+        verification=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/verification.csv",
+        flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/flight_log.csv",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/networks.pt",
+    params:
+        overrides=lambda w: family_overrides(w.seed, w.family, f"{w.case}_band"),
+        values=lambda w: family_sections("online", w.seed, w.family, f"{w.case}_band"),
+    log:
+        "logs/model_errors/{family}/seed{seed}/{case}_band.log",
+    benchmark:
+        "benchmarks/model_errors/{family}/seed{seed}/{case}_band.tsv"
+
+
+use rule baseline as model_error_baseline with:
+    message:
+        "Model error {wildcards.family}, seed {wildcards.seed}: baseline {wildcards.method}, "
+        "{params.passes} passes"
+    input:
+        **inherited_input("baseline", design=lambda w: seed_design(w.seed),
+                          optimum=lambda w: family_optimum(w.family),
+                          optimum_currents=lambda w: family_optimum_currents(w.family)),
+    output:
+        metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/metrics.json",
+        flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/flight_log.csv",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/networks.pt",
+    params:
+        overrides=lambda w: family_overrides(w.seed, w.family, w.method),
+        values=lambda w: {name: family_config(w.seed, w.family, w.method)[name]
+                          for name in BASELINE_SECTIONS},
+    log:
+        "logs/model_errors/{family}/seed{seed}/{method}.log",
+    benchmark:
+        "benchmarks/model_errors/{family}/seed{seed}/{method}.tsv"
+
+
+# SAC from scratch on the reference family (baselines/sac.py): needs the optional extra,
+# pip install -e '.[sac]'; the stage says so if it is missing.
+rule model_error_sac:
+    message:
+        "SAC (Stable-Baselines3) from scratch, seed {wildcards.seed}: {params.passes} passes "
+        "through the actual plant"
+    input:
+        code=code("baselines.sac"),
+        design=lambda w: seed_design(w.seed),
+        optimum=rules.optimum.output.metrics,
+        optimum_currents=rules.optimum.output.currents,
+    output:
+        metrics=f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{{seed}}/sac/metrics.json",
+        agent=f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{{seed}}/sac/sac.zip",
+    params:
+        config_file=CONFIG_FILE,
+        passes=SAC["passes"],
+        every=SAC["evaluate_every"],
+        overrides=lambda w: instance_overrides(w.seed, MAIN_FACTOR),
+        values=lambda w: {name: instance_config(w.seed, MAIN_FACTOR)[name]
+                          for name in declared_sections("baselines.sac", src="src")},
+        outputs=output_options,
+    resources:
+        cpus_per_task=1, mem_mb=2000, runtime=30,
+    log:
+        "logs/model_errors/reference/seed{seed}/sac.log",
+    benchmark:
+        "benchmarks/model_errors/reference/seed{seed}/sac.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro sac --config {params.config_file} "
+        "{params.overrides} --design {input.design} --optimum-dir $(dirname {input.optimum}) "
+        "--passes {params.passes} --evaluate-every {params.every} {params.outputs} "
+        "> {log} 2>&1"
+
+
+rule model_error_table:
+    message:
+        "Model errors table: gap closed at 150, 300, 750 passes and exit Mach per family "
+        "and method over {params.seeds} seeds"
+    input:
+        code=code("analysis.model_errors"),
+        metrics=[f"{model_error_run_dir(s, f, m)}/metrics.json" for s, f, m in MODEL_ERROR_RUNS],
+    output:
+        runs=f"{MODEL_ERRORS_DIR}/runs.csv",
+        csv=report("results/tables/model_errors.csv", caption="../report/model_errors_table.rst",
+                   category="Tables"),
+        markdown="results/tables/model_errors.md",
+    params:
+        runs=lambda wildcards: model_error_run_arguments(),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
+    localrule: True
+    log:
+        "logs/model_errors/table.log",
+    shell:
+        "python -m mhd_repro model-error-table {params.runs} "
+        "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
+
+
+rule figure_model_errors:
+    message:
+        "Figures: the model-error map (families by methods) and each family's learning "
+        "curves over {params.seeds} seeds"
+    input:
+        code=code("plots.model_errors"),
+        metrics=rules.model_error_table.input.metrics,
+    output:
+        map=report("figures/model_errors.png", caption="../report/model_errors.rst",
+                   category="On-line learning", subcategory="Model errors"),
+        curves=report("figures/model_error_curves.png", caption="../report/model_error_curves.rst",
+                      category="On-line learning", subcategory="Model errors"),
+    params:
+        runs=lambda wildcards: model_error_run_arguments(),
+        seeds=len(SEEDS),
+        target=lookup(dpath="cost/exit_mach_target", within=config),
+        outputs=output_options,
+    localrule: True
+    log:
+        "logs/figures/model_errors.log",
+    shell:
+        "python -m mhd_repro plot-model-errors {params.runs} "
+        "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
+
+
+rule model_errors:
+    input:
+        rules.model_error_table.output,
+        rules.figure_model_errors.output,
+    localrule: True

@@ -1,0 +1,84 @@
+# Helpers of the model-error rules (workflow/rules/model_errors.smk): the families, the
+# methods, where each run writes and what it reads.
+
+MODEL_ERRORS_DIR = "results/model_errors"
+# The config's `model_errors`: family name -> the actual_plant values it replaces. The
+# reference (recombination x factor alone) is the experiment itself.
+FAMILIES = config.get("model_errors", {"reference": {}})
+REFERENCE_FAMILY = "reference"
+NEW_FAMILIES = [f for f in FAMILIES if f != REFERENCE_FAMILY]
+MODEL_ERROR_METHODS = list(CASE_KEYS) + NEW_STEP_METHODS + BASELINE_METHODS
+# SAC from scratch (baselines/sac.py, the optional extra [sac]) on the reference family.
+SAC = config.get("sac", {"seeds": [], "passes": 750, "evaluate_every": 150})
+SAC_SEEDS = sorted(int(s) for s in SAC["seeds"])
+MODEL_ERROR_RUNS = ([(s, family, m) for family in FAMILIES for s in SEEDS
+                     for m in MODEL_ERROR_METHODS]
+                    + [(s, REFERENCE_FAMILY, "sac") for s in SAC_SEEDS])
+"""Every run of the map: (seed, family, method); the reference's are the runs of `all`
+and `baselines`, and SAC's."""
+
+
+def family_items(family):
+    """The `--set actual_plant.KEY=VALUE` items of a family (config.section_overrides)."""
+    return section_overrides("actual_plant", FAMILIES[family])
+
+
+def family_config(seed, family, method):
+    """A family instance's config: the seed's (or its new-step run's) at the experiment's
+    model error, with the family's actual_plant values replaced."""
+    data = band_config(seed) if method in NEW_STEP_METHODS else instance_config(seed, MAIN_FACTOR)
+    for item in family_items(family):
+        override(data, item)
+    return data
+
+
+def family_overrides(seed, family, method):
+    """The command-line options of a family instance (see family_config)."""
+    base = (band_overrides(seed) if method in NEW_STEP_METHODS
+            else instance_overrides(seed, MAIN_FACTOR))
+    return " ".join([base] + [f"--set {shlex.quote(item)}" for item in family_items(family)])
+
+
+def family_sections(rule, seed, family, method):
+    """The config sections `rule` tracks, as a family instance reads them."""
+    data = family_config(seed, family, method)
+    return {name: data[name] for name in getattr(rules, rule).params.values}
+
+
+def family_end_factor(family):
+    """The recombination factor the family's verification flies: at the drift's end."""
+    actual = family_config(MAIN_SEED, family, CASE_KEYS[0])["actual_plant"]
+    return actual["recombination_factor"] + actual.get("recombination_drift", 0.0)
+
+
+def family_optimum(family):
+    """The optimum a family's gap is measured against: the plant its verification flies
+    (the sweep's optimum at a drift's end factor, the main one otherwise)."""
+    return sweep_optimum(family_end_factor(family))
+
+
+def family_optimum_currents(family):
+    return sweep_optimum_currents(family_end_factor(family))
+
+
+def model_error_run_dir(seed, family, method):
+    if family == REFERENCE_FAMILY and method == "sac":
+        return f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{seed}/sac"
+    if family == REFERENCE_FAMILY:
+        return baseline_run_dir(seed, method)
+    return f"{MODEL_ERRORS_DIR}/{family}/seed{seed}/{method}"
+
+
+def model_error_run_arguments():
+    """`--run SEED FAMILY METHOD DIR` for every run of the map."""
+    return " ".join(f"--run {s} {f} {m} {model_error_run_dir(s, f, m)}"
+                    for s, f, m in MODEL_ERROR_RUNS)
+
+
+# Each family's instance config is checked once, here: a bad value stops the workflow
+# before any job runs, with the family and the key named.
+for _family in FAMILIES:
+    try:
+        from_mapping(family_config(MAIN_SEED, _family, CASE_KEYS[0]))
+    except ValueError as err:
+        raise ValueError(f"model_errors.{_family}: {err}") from None
