@@ -317,3 +317,22 @@ def test_the_sac_stage_without_the_extra_says_how_to_install_it(tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install -e '.[sac]'" in lines[0], done.stderr
     assert not out.exists()
+
+
+def test_a_run_scored_against_an_optimum_of_another_plant_is_refused_before_it_flies(
+        tmp_path, small_offline):
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "mhd_repro", "online", "simultaneous",
+                           "--set", "actual_plant.recombination_drift=0.4",
+                           "--design", str(small_offline[1]),
+                           "--q-networks", str(small_offline[2]),
+                           "--optimum-dir", "results/offline", "--out-dir", str(out)],
+                          capture_output=True, text=True, cwd=REPO_ROOT, timeout=300)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.strip().splitlines() if "error" in line]
+    assert len(lines) == 1 and "an optimum of another plant" in lines[0], done.stderr
+    assert "step" not in done.stderr             # refused before the first pass
+    assert not out.exists()

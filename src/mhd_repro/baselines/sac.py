@@ -32,7 +32,7 @@ from ..config import PLANT_SECTIONS, load_config
 from ..design.closed_loop import exit_mach, rollout
 from ..design.offline import load_design
 from ..gym_env import ChannelEnv
-from ..online.results import add_optimum
+from ..online.results import add_optimum, check_optimum_plant
 from ..physics.plant import Plant
 from ..progress import log
 
@@ -106,6 +106,7 @@ def run(args) -> int:
     config = load_config(args.config, args.overrides)
     torch.set_num_threads(1)
     started = time.time()
+    check_optimum_plant(Plant(config, "actual"), args.optimum_dir)
 
     class Passes(BaseCallback):
         """Stops learning after ``target`` more finished episodes (passes)."""

@@ -22,7 +22,7 @@ from ..config import PLANT_SECTIONS, load_config
 from ..design.offline import load_design
 from ..online.common import Learner, case_rng
 from ..online.results import OUTPUTS as RUN_OUTPUTS
-from ..online.results import add_optimum, finish, save
+from ..online.results import add_optimum, check_optimum_plant, finish, save
 from . import redesign, spsa
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "offline", "online",
@@ -55,6 +55,7 @@ def run(args) -> int:
     controllers, values, predictors = load_design(config, args.design)
     learner = Learner(config, args.method, copy.deepcopy(controllers), [], math.inf,
                       case_rng(config, FLIGHT_OF), config.baselines.passes).start()
+    check_optimum_plant(learner.plant, args.optimum_dir)
     if args.method == "model_based":
         redesign.learn(learner, values, predictors)   # the design's models start the refits
     else:

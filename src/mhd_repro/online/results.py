@@ -60,10 +60,12 @@ def finish(learner: Learner) -> dict:
     return metrics
 
 
-def _check_optimum_plant(optimum, plant: Plant, optimum_dir: Path) -> None:
+def check_optimum_plant(plant: Plant, optimum_dir: Path) -> None:
     """Refuse an optimum of another plant: its currents flown on ``plant`` (the one the
     verification flies) must give the cost it records (a drifting plant's run wants the
-    optimum at the drift's end, config ``actual_plant``)."""
+    optimum at the drift's end, config ``actual_plant``). The stages call it before they
+    fly, so that a wrong ``--optimum-dir`` costs no run."""
+    optimum = load_optimum(optimum_dir)
     points = optimum.metrics["plants"]["actual"]["points"]
     alt = [p["altitude_km"] for p in points]
     mach = [p["mach"] for p in points]
@@ -82,7 +84,6 @@ def add_optimum(metrics: dict, plant: Plant, optimum_dir: Path) -> None:
     the gap to it the run closed (:func:`mhd_repro.cases.gap_closed`), into a run's
     metrics."""
     optimum = load_optimum(optimum_dir)
-    _check_optimum_plant(optimum, plant, optimum_dir)
     rp = metrics["report_point"]
     currents = optimum.profile("actual", rp["altitude_km"], rp["mach"])
     rp["profiles"]["optimum"] = plant.profile(rp["altitude_km"], rp["mach"], currents)

@@ -19,7 +19,7 @@ from ..cases import CASE_KEYS
 from ..config import PLANT_SECTIONS, load_config
 from . import bootstrapped, sequential, simultaneous
 from .common import make_learner
-from .results import OUTPUTS, add_optimum, finish, save
+from .results import OUTPUTS, add_optimum, check_optimum_plant, finish, save
 from .. import outputs
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "online", "verification")
@@ -48,6 +48,8 @@ def run(args) -> int:
     algorithm = ALGORITHMS[args.case]
     learner = make_learner(config, args.case, args.design, args.q_networks,
                            algorithm.steps(config), config.online.cases[args.case].step_limit)
+    if args.optimum_dir is not None:
+        check_optimum_plant(learner.plant, args.optimum_dir)
     algorithm.learn(learner)
     metrics = finish(learner)
     # Which improvement step flew (Eqs. 11-12, or the exploration band): the run lists of

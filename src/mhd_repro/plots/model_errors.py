@@ -92,10 +92,18 @@ def curves_figure(curves: pd.DataFrame) -> plt.Figure:
                                  squeeze=False, constrained_layout=True)
         for ax, family in zip(axes.flat, families):
             part = curves[curves.family == family]
+            below = []
             for method in [m for m in METHODS if m in set(part.method)]:
                 mean = part[part.method == method].groupby("step").gap_closed.mean()
                 ax.plot(mean.index, mean.to_numpy(), color=COLOURS[method],
                         ls=LINES.get(method, "-"), lw=1.3, label=method_label(method))
+                if mean.max() < FLOOR:
+                    below.append(f"{method_label(method).split(' (')[0]} below the axis: "
+                                 f"{mean.iloc[1]:.0%} at {mean.index[1]} passes, "
+                                 f"{mean.iloc[-1]:.0%} at {mean.index[-1]}")
+            if below:
+                ax.text(0.98, 0.03, "\n".join(below), transform=ax.transAxes, ha="right",
+                        va="bottom", fontsize=7, color=COLOURS["sac"])
             ax.axvline(BUDGET, color="0.5", lw=0.8)
             ax.axhline(1.0, color="k", lw=0.8, ls=":")
             ax.axhline(0.0, color="tab:red", lw=0.8, ls=":")
