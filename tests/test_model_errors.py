@@ -14,7 +14,6 @@ verdicts name the method the table ranks first.
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pandas as pd

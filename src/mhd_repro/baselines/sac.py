@@ -146,7 +146,8 @@ def run(args) -> int:
                "report_point": {"altitude_km": rp.altitude_km, "mach": rp.mach,
                                 "profiles": {}}}
     add_optimum(metrics, Plant(config, "actual"), args.optimum_dir)
-    paths = outputs.paths(args, OUTPUTS, Path(f"results/model_errors/sac/seed{config.seed}"))
+    paths = outputs.paths(args, OUTPUTS,
+                          Path(f"results/model_errors/reference/seed{config.seed}/sac"))
     paths["metrics"].write_text(json.dumps(metrics, indent=2))
     model.save(paths["agent"])
     print(f"[{NAME}] {counter.passes} passes: 9-point mean cost {before['mean_cost']:.3f} -> "

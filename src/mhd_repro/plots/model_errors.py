@@ -11,7 +11,6 @@ in the colours and line styles of ``figures/baselines.png``.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import matplotlib
 
