@@ -57,7 +57,11 @@ def at(curve: list[dict], passes: int, key: str, where: Path) -> float:
 
 def read_run(seed: int, method: str, run_dir: Path, budget: int) -> dict:
     """One row of ``runs.csv``; ``budget``: the passes after which the exit Mach is read."""
-    m = read_metrics(seed, method, run_dir)
+    return run_row(read_metrics(seed, method, run_dir), seed, method, run_dir, budget)
+
+
+def run_row(m: dict, seed: int, method: str, run_dir: Path, budget: int) -> dict:
+    """:func:`read_run`'s row of a run's metrics ``m`` (read and checked by the caller)."""
     before, optimum = m["before"]["mean_cost"], m["optimum"]["mean_cost"]
     row = {"method": method, "seed": seed, "passes": int(m["steps"]),
            "before_mean_cost": before, "optimum_mean_cost": optimum}

@@ -25,13 +25,12 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import OFF_THE_SHELF, gap_closed, method_label
-from .baselines import METHODS as COMPARED, at, over_seeds
+from .baselines import METHODS as COMPARED, PASSES, over_seeds, run_row
 from .markdown import to_markdown
 from .runs import read_metrics, read_report_point
 
-PASSES = (150, 300, 750)
-"""Passes at which every method is compared (750: Case 1's budget and the baselines')."""
 BUDGET = PASSES[-1]
+"""Case 1's budget and the baselines': the exit Mach is read here."""
 METHODS = COMPARED + tuple(OFF_THE_SHELF)
 """The rows of each family, in order: Cases 1-3 with either step, the baselines, SAC."""
 FAMILIES = {"reference": set(), "sensor_noise": {"sensor_noise"},
@@ -58,14 +57,11 @@ def read_run(seed: int, family: str, method: str, run_dir: Path) -> dict:
         raise ValueError(f"{run_dir}/metrics.json flew the model error {sorted(flown) or 'none'}"
                          f"; the run list says family {family!r} "
                          f"({sorted(FAMILIES[family]) or 'none'})")
-    before, optimum = m["before"]["mean_cost"], m["optimum"]["mean_cost"]
-    row = {"family": family, "method": method, "seed": int(seed), "passes": int(m["steps"]),
-           "before_mean_cost": before, "optimum_mean_cost": optimum}
-    for n in PASSES:
-        row[f"gap_closed_{n}"] = gap_closed(before, at(m["curve"], n, "mean_cost", run_dir),
-                                            optimum)
-    row["gap_closed_end"] = gap_closed(before, m["after"]["mean_cost"], optimum)
-    row[f"exit_mach_{BUDGET}"] = at(m["curve"], BUDGET, "report_exit_mach", run_dir)
+    row = {"family": family, **run_row(m, seed, method, run_dir, BUDGET)}
+    exit_mach = row.pop(f"exit_mach_{BUDGET}")          # the end's gap first, as before
+    row["gap_closed_end"] = gap_closed(row["before_mean_cost"], m["after"]["mean_cost"],
+                                       row["optimum_mean_cost"])
+    row[f"exit_mach_{BUDGET}"] = exit_mach
     row["exit_mach_end"] = m["after"]["report_exit_mach"]
     return row
 

@@ -74,10 +74,10 @@ def design_check(config, design: Path) -> dict:
     controllers, _, _ = load_design(config, design)
     plant = Plant(config, "actual")
     r = rollout(plant, controllers, plant.inlet(*config.verification.points()))
-    k = config.verification.report_index()
+    exits = exit_mach(r, plant)
     return {"mean_cost": float(np.mean(r.cost)),
-            "report_exit_mach": float(exit_mach(r, plant)[k]),
-            "cost": r.cost.tolist(), "exit_mach": exit_mach(r, plant).tolist()}
+            "report_exit_mach": float(exits[config.verification.report_index()]),
+            "cost": r.cost.tolist(), "exit_mach": exits.tolist()}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
