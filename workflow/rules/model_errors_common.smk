@@ -46,9 +46,9 @@ def family_sections(rule, seed, family, method):
 
 
 def family_end_factor(family):
-    """The recombination factor the family's verification flies: at the drift's end."""
-    actual = family_config(MAIN_SEED, family, CASE_KEYS[0])["actual_plant"]
-    return actual["recombination_factor"] + actual.get("recombination_drift", 0.0)
+    """The recombination factor the family's verification flies: at the drift's end
+    (``ActualPlant.end_factor`` of the family's checked config, below)."""
+    return FAMILY_CONFIGS[family].actual_plant.end_factor
 
 
 def family_optimum(family):
@@ -76,9 +76,10 @@ def model_error_run_arguments():
 
 
 # Each family's instance config is checked once, here: a bad value stops the workflow
-# before any job runs, with the family and the key named.
+# before any job runs, with the family and the key named. The typed configs are kept.
+FAMILY_CONFIGS = {}
 for _family in FAMILIES:
     try:
-        from_mapping(family_config(MAIN_SEED, _family, CASE_KEYS[0]))
+        FAMILY_CONFIGS[_family] = from_mapping(family_config(MAIN_SEED, _family, CASE_KEYS[0]))
     except ValueError as err:
         raise ValueError(f"model_errors.{_family}: {err}") from None
