@@ -1,26 +1,41 @@
 """Shared test set-up: every test starts from the same global state (python-control's
-habit). Matplotlib style, open figures, torch's default dtype and thread count are
-process-wide; a test that changes them must not leak into the next one."""
+habit). Matplotlib style and open figures are process-wide, and so are torch's default
+dtype and thread count once a test has imported torch (the stages no longer do; the
+tests' torch oracles do, and the import costs 2 s, so conftest does not make it); a test
+that changes them must not leak into the next one."""
 
 import mhd_repro  # noqa: F401  (first: fixes numpy's, torch's and MKL's code paths as they load)
+
+import sys
 
 import matplotlib
 import matplotlib.pyplot as plt
 import pytest
-import torch
 
 matplotlib.use("Agg")   # no display on CI; figures are written to files
 
 
+def _torch_state():
+    """(default dtype, thread count) of torch if a test has imported it, else None."""
+    torch = sys.modules.get("torch")
+    return None if torch is None else (torch.get_default_dtype(), torch.get_num_threads())
+
+
 @pytest.fixture(autouse=True)
 def reset_global_state():
-    dtype, threads = torch.get_default_dtype(), torch.get_num_threads()
+    torch_state = _torch_state()
     yield
     plt.close("all")
     matplotlib.rcdefaults()
     matplotlib.use("Agg")
-    torch.set_default_dtype(dtype)
-    torch.set_num_threads(threads)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        # torch imported during this test started at float32 (its thread count at import
+        # is not known without importing it first, so it is not restored)
+        dtype, torch_threads = torch_state or (torch.float32, None)
+        torch.set_default_dtype(dtype)
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
 
 
 def small_config(**sections):
@@ -86,14 +101,13 @@ def touched_clone(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def small_offline(tmp_path_factory):
-    """A small off-line design and its Q networks: (config, design.pt, q_networks.pt)."""
+    """A small off-line design and its Q networks: (config, design.npz, q_networks.npz)."""
     from mhd_repro.design import offline, qinit
 
     config = small_config()
     out = tmp_path_factory.mktemp("offline")
-    torch.set_num_threads(1)
     design = offline.run_design(config)
-    offline.save_design(design, out / "design.pt")
-    q_networks, _ = qinit.initialise_q_networks(config, out / "design.pt")
-    qinit.save_q_networks(q_networks, out / "q_networks.pt")
-    return config, out / "design.pt", out / "q_networks.pt", design
+    offline.save_design(design, out / "design.npz")
+    q_networks, _ = qinit.initialise_q_networks(config, out / "design.npz")
+    qinit.save_q_networks(q_networks, out / "q_networks.npz")
+    return config, out / "design.npz", out / "q_networks.npz", design

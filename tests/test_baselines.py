@@ -19,7 +19,6 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-import torch
 import yaml
 from conftest import small_config
 
@@ -28,6 +27,7 @@ from mhd_repro.analysis import improvement_step as step_table
 from mhd_repro.baselines import redesign, spsa
 from mhd_repro.cases import method_case_and_rule
 from mhd_repro.config import DEFAULT_CONFIG, Spsa
+from mhd_repro.design import mlp
 from mhd_repro.design.offline import load_design
 from mhd_repro.online.common import Learner, case_rng
 from test_workflow import bare_clone, planned  # noqa: F401  (the module-scoped clone fixture)
@@ -42,19 +42,18 @@ def _learner(config, controllers):
 # --- the model-based redesign ------------------------------------------------------------
 def test_a_redesign_on_exact_transitions_recovers_the_design(small_offline):
     """Actual plant = nominal model; the design's controllers detuned by +0.4 in every log
-    alpha lose 1.1 of 9-point cost. Two redesigns on exact transitions drawn around the
-    controllers in force bring it back to the design's cost (measured: -6.70 design, -5.60
-    detuned, -6.55 after one redesign, -6.70 after two)."""
+    alpha lose 1.0 of 9-point cost. Two redesigns on exact transitions drawn around the
+    controllers in force bring it back to the design's cost (measured: -6.71 design, -5.67
+    detuned, -6.53 after one redesign, -6.69 after two)."""
     _, design, _, _ = small_offline
     config = small_config(**{"actual_plant.recombination_factor": 1.0,
                              "baselines.redesign.states": 300})
     controllers, values, predictors = load_design(config, design)
     designed = _learner(config, copy.deepcopy(controllers)).initial["mean_cost"]
     detuned = copy.deepcopy(controllers)
-    with torch.no_grad():
-        for c in detuned:
-            c.net[2].bias += 0.4
-    torch.set_num_threads(1)
+    for c in detuned:
+        b2 = mlp.layers(c.theta, c.INPUTS, c.HIDDEN, c.OUTPUTS)[3]    # a view of theta
+        b2 += 0.4
     learner = _learner(config, detuned)
     lost = learner.initial["mean_cost"] - designed
     assert lost > 0.5
@@ -73,16 +72,14 @@ def test_the_nominal_share_of_the_loss_pulls_the_fit_towards_the_nominal_data(sm
     _, design, _, _ = small_offline
     config = small_config()
     controllers, _, predictors = load_design(config, design)
-    torch.set_num_threads(1)
     actual = redesign.nominal_transitions(config, controllers, np.random.default_rng(2), 200)[2]
     delta = 0.3
     shifted = (*actual[:3], actual[3] + delta)
     for share, nominal in ((0.0, None), (0.25, shifted)):
         predictor = copy.deepcopy(predictors[2])
         redesign.refit_predictor(predictor, actual, nominal, share, 200)
-        with torch.no_grad():
-            _, u = predictor(torch.as_tensor(actual[0]), torch.as_tensor(actual[1]))
-        offset = float(np.mean(u.numpy() - actual[3]))
+        _, u = predictor(actual[0], actual[1])
+        offset = float(np.mean(u - actual[3]))
         assert offset == pytest.approx(share * delta, abs=0.01 * delta)
 
 

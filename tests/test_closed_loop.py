@@ -8,13 +8,12 @@ table), in section 3; at 33 km, M 8.8 at 1.05 m, in section 2; at 27 km, M 7.2 i
 
 import numpy as np
 import pytest
-import torch
 
 from mhd_repro.design.closed_loop import exit_mach, rollout
 from mhd_repro.config import load_config
+from mhd_repro.design import mlp
 from mhd_repro.design.networks import Controller
 from mhd_repro.online.flight import Trajectory
-from mhd_repro.online.levenberg_marquardt import flat_parameters
 from mhd_repro.online.common import make_learner, monte_carlo_samples
 from mhd_repro.physics.plant import Plant, mach_number
 
@@ -25,10 +24,11 @@ CHOKED_SECTION = [2, 1, None]
 
 def saturated_controller(current_max: float) -> Controller:
     """A controller whose 25 currents all sit at its current_max, whatever the state."""
-    controller = Controller(torch.Generator().manual_seed(0), current_max=current_max)
-    with torch.no_grad():
-        controller.net[2].weight.zero_()
-        controller.net[2].bias.fill_(20.0)          # alpha = e^20: far above the clamp
+    controller = Controller.new(np.random.default_rng(0), current_max=current_max)
+    _, _, w2, b2 = mlp.layers(controller.theta, Controller.INPUTS, Controller.HIDDEN,
+                              Controller.OUTPUTS)       # views of theta
+    w2[:] = 0.0
+    b2[:] = 20.0                                    # alpha = e^20: far above the clamp
     return controller
 
 
@@ -130,7 +130,7 @@ def test_the_learner_turns_choked_passes_into_finite_targets(small_offline):
         assert sorted(samples) == reached
         for i, sample in samples.items():
             learner.evaluate(i, [sample])
-            assert torch.all(torch.isfinite(flat_parameters(learner.q_networks[i].net)))
+            assert np.all(np.isfinite(learner.q_networks[i].theta))
     # the verification at step 0 averaged each sensor over the points that reached it
     alt, mach = config.verification.points()
     flown = learner.plant.fly(alt, mach, np.full((len(alt), 100), 30.0))

@@ -58,10 +58,10 @@ def test_every_rule_depends_on_the_package_init_and_numerics(rules):
 
 def test_the_closure_follows_relative_and_nested_imports():
     online = import_closure("online.stage", SRC)
-    # from . import bootstrapped; results -> design.optimum -> physics.gradient -> plant
-    assert {"mhd_repro.online.bootstrapped", "mhd_repro.design.optimum",
-            "mhd_repro.physics.gradient", "mhd_repro.online", "mhd_repro",
-            "mhd_repro.numerics"} <= online
+    # from . import bootstrapped; common -> ..design.offline -> .objectives -> ..portable
+    assert {"mhd_repro.online.bootstrapped", "mhd_repro.design.offline",
+            "mhd_repro.design.objectives", "mhd_repro.portable", "mhd_repro.online",
+            "mhd_repro", "mhd_repro.numerics"} <= online
     assert "mhd_repro.plots" not in online
     # from ..analysis import sweeps (plots/sweeps.py) is the module, not the package
     assert "mhd_repro.analysis.sweeps" in import_closure("plots.sweeps", SRC)

@@ -11,7 +11,6 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-import torch
 
 from mhd_repro.analysis import diagnosis as table
 from mhd_repro.cases import CASE_KEYS
@@ -29,15 +28,12 @@ def diagnosed(tiny_native):
     chain, _ = tiny_native
     config = tiny_chain.tiny_config()
     out = {}
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)                  # as the stages run
     for case in CASE_KEYS:
-        learner = diagnosis.diagnosed_learner(config, case, chain / "offline" / "design.pt",
-                                              chain / "offline" / "q_networks.pt")
+        learner = diagnosis.diagnosed_learner(config, case, chain / "offline" / "design.npz",
+                                              chain / "offline" / "q_networks.npz")
         stage.ALGORITHMS[case].learn(learner)
         own = json.loads((chain / "online" / case / "metrics.json").read_text())
         out[case] = (learner, finish(learner), own)
-    torch.set_num_threads(threads)
     return out
 
 

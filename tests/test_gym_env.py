@@ -76,7 +76,7 @@ def test_the_rewards_sum_to_minus_the_cost_of_the_same_pass(config, kind, altitu
     log_alpha = np.log(current) + uniform_log_alpha() + 0.3 * rng.standard_normal((4, 5))
     obs, rewards, info = episode(env, lambda i: log_alpha[i],
                                  options={"altitude_km": altitude, "mach": mach})
-    basis = gaussian_basis().numpy()
+    basis = gaussian_basis()
     currents = np.minimum(np.exp(log_alpha) @ basis.T, config.limits.current_max).ravel()
     whole = Plant(config, kind).fly(altitude, mach, currents[None])   # one integration
     # measured: 2e-15, the same RK4 steps (none straddles a group boundary) summed apart

@@ -18,7 +18,6 @@ import re
 import numpy as np
 import pandas as pd
 import pytest
-import torch
 import yaml
 from conftest import small_config
 
@@ -98,11 +97,48 @@ def test_the_load_changes_by_leg_alike_for_every_method_and_changes_the_outcome(
             == Plant(config, "actual").run(inlet, currents).exit_mach[0])
 
 
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_a_batch_of_passes_flies_each_passes_own_plant(family):
+    # The flight flies an evaluation period as one batch (Learner.flight): each pass's
+    # recombination coefficient and load factor are those of the plant it would fly alone.
+    config = _config(**FAMILIES[family])
+    me = ModelError(config, 300)
+    steps = np.arange(300)
+    beta, load = me.flight_physics(steps)
+    assert beta.shape == load.shape == (300,)
+    for k in steps:
+        plant = me.flight_plant(int(k))
+        assert beta[k] == plant.beta
+        constants = me.verification_plant.constants.copy()
+        constants[kernels.K] = load[k]
+        np.testing.assert_array_equal(constants, plant.constants)
+        np.testing.assert_array_equal(me.verification_plant.exit_constants,
+                                      plant.exit_constants)
+
+
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_a_flight_flown_as_one_batch_is_its_passes_flown_one_by_one(small_offline, family):
+    # The same draws in the same order (flight, exploration, sensor noise) and the same
+    # bits: a pass does not depend on the others of its batch. 35 passes: past the
+    # verification at step 30, which the batch runs when its step is taken.
+    config = _config(**FAMILIES[family])
+    _, design, q_nets, _ = small_offline
+    one, each = (make_learner(config, "simultaneous", design, q_nets, 35, 0.2)
+                 for _ in range(2))
+    batch = list(one.flight(35))
+    single = [each.time_step() for _ in range(35)]
+    assert one.flight_log == each.flight_log
+    assert one.verification == each.verification
+    assert [k for _, k in batch] == [k for _, k in single]
+    for (a, _), (b, _) in zip(batch, single):
+        for name in ("states", "readings", "log_alpha", "currents", "utility", "choked"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), name)
+
+
 # --- one small instance per family, for real (pinned) -----------------------------------
 def _fly(small_offline, **actual):
     config = _config(**actual)
     _, design, q_nets, _ = small_offline
-    torch.set_num_threads(1)
     learner = make_learner(config, "simultaneous", design, q_nets, simultaneous.steps(config),
                            config.online.cases["simultaneous"].step_limit)
     simultaneous.learn(learner)

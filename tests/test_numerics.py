@@ -79,3 +79,47 @@ def test_a_stage_refuses_to_run_on_non_portable_arithmetic(monkeypatch, capsys):
     assert cli.main(["simulate", "--altitude", "30", "--mach", "8", "--current", "11"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("mhd-repro: error: non-portable arithmetic")
+
+
+def test_numba_caches_the_kernels_per_digest_of_the_sources():
+    # numba checks only the timestamp of a cached function's own file: a cache per digest
+    # of every source a kernel may inline is what makes an edit of mlp.py recompile
+    # objectives.py's kernels (numerics.numba_cache_dir).
+    import numba
+
+    digest = numerics.source_digest()
+    assert len(digest) == 16 and numba.config.CACHE_DIR.endswith(digest)
+    assert os.environ[numerics.NUMBA_CACHE_ROOT].endswith(digest)
+
+
+def test_an_edit_of_a_kernel_module_changes_the_digest_and_a_plot_does_not(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    copy = tmp_path / "mhd_repro"
+    shutil.copytree(Path(numerics.__file__).parent, copy,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    probe = [sys.executable, "-c", "import mhd_repro.numerics as n; print(n.source_digest())"]
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+
+    def digest() -> str:
+        return subprocess.run(probe, env=env, capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    before = digest()
+    assert before == numerics.source_digest()          # the copy is the same sources
+    plot = copy / "plots" / "style.py"
+    plot.write_text(plot.read_text() + "\n# a comment\n")
+    assert digest() == before                           # no kernel reads a plot module
+    mlp = copy / "design" / "mlp.py"
+    mlp.write_text(mlp.read_text() + "\n# a comment\n")
+    assert digest() != before
+
+
+def test_numba_loaded_before_the_package_keeps_a_stale_cache_and_is_refused():
+    code = ("import numba, mhd_repro\nfrom mhd_repro import numerics\n"
+            "print(numerics.check())")
+    env = {k: v for k, v in os.environ.items() if k != numerics.NUMBA_CACHE_ROOT}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, check=True)
+    assert "numba caches its kernels in" in done.stdout

@@ -1,7 +1,6 @@
 """Off-line design (Ref. 10, spec section 5) and the Q-network initialisation (Eq. 7)."""
 
 import numpy as np
-import torch
 
 from conftest import small_config
 from mhd_repro.design import baseline_policy, offline, qinit
@@ -14,14 +13,14 @@ def test_value_of_exit_is_the_exit_cost():
     plant = Plant(config, "nominal")
     r = plant.fly([27.0, 30.0, 33.0], [7.2, 8.0, 8.8], np.full((3, 100), 4.0))
     w = r.sensor_states[:, -1]
-    v5 = offline.exit_cost_torch(config, torch.as_tensor(w)).numpy()
+    v5 = offline.exit_cost(config, w)
     np.testing.assert_allclose(v5, plant.exit_cost(mach_number(w, plant.gamma),
                                                    np.full(3, np.nan)), rtol=1e-12)
 
 
 def test_uniform_log_alpha_gives_a_nearly_uniform_profile():
     from mhd_repro.design.networks import gaussian_basis
-    profile = np.exp(baseline_policy.uniform_log_alpha(25)) @ gaussian_basis(25).numpy().T
+    profile = np.exp(baseline_policy.uniform_log_alpha(25)) @ gaussian_basis(25).T
     assert np.max(np.abs(profile - 1.0)) < 0.05
 
 
@@ -38,7 +37,7 @@ def test_best_uniform_current_beats_its_neighbours():
 
 def test_predictors_beat_the_trivial_baseline(small_offline):
     _, _, _, design = small_offline
-    # measured: held-out rms 0.10-0.38 of the trivial one (0.42 at worst over seeds 0-2)
+    # measured: held-out rms 0.07-0.30 of the trivial one (0.39 at worst over seeds 0-2)
     for entry in design.metrics["sweeps"][-1]:
         fit = entry["predictor"]
         assert np.all(np.array(fit["held_out_rms"]) < 0.5 * np.array(fit["trivial_rms"])), entry
@@ -46,7 +45,7 @@ def test_predictors_beat_the_trivial_baseline(small_offline):
 
 def test_design_is_judged_on_the_plant_close_to_its_prediction(small_offline):
     _, _, _, design = small_offline
-    # measured: 0.007-0.027 per sensor (0.062 and 0.066 at worst with seeds 1 and 2, so
+    # measured: 0.008-0.024 per sensor (0.063 and 0.056 at worst with seeds 1 and 2, so
     # 0.1 stays: the small design's training is chaotic in this)
     for entry in design.metrics["sweeps"][-1]:
         assert abs(entry["predicted_objective"] - entry["plant_objective"]) < 0.1, entry
@@ -58,19 +57,19 @@ def test_value_networks_fit_the_achieved_cost_to_go(small_offline):
     plant = Plant(config, "nominal")
     inlet = plant.inlet([27.0, 30.0, 33.0], [7.2, 8.0, 8.8])
     r = rollout(plant, controllers, inlet)
-    with torch.no_grad():
-        v1 = values[0](torch.as_tensor(inlet)).numpy()
-    # measured: |V* - J| 0.006, 0.003, 0.064 (0.091 at worst over seeds 0-2)
+    v1 = values[0](inlet)
+    # measured: |V* - J| 0.0002, 0.002, 0.049 (0.071 at worst over seeds 0-2)
     np.testing.assert_allclose(v1, r.cost, rtol=0, atol=0.2)
 
 
 def test_design_is_deterministic_under_the_seed(small_offline):
     config, _, _, design = small_offline
-    torch.set_num_threads(1)
     again = offline.run_design(config)
-    for a, b in zip(design.controllers + design.values, again.controllers + again.values):
-        sa, sb = a.state_dict(), b.state_dict()
-        assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    for a, b in zip(design.controllers + design.values + design.predictors,
+                    again.controllers + again.values + again.predictors):
+        sa, sb = a.arrays(), b.arrays()
+        assert sorted(sa) == sorted(sb)
+        assert all(np.array_equal(sa[k], sb[k]) for k in sa)
 
 
 def test_q_networks_fit_equation_7(small_offline):
@@ -80,9 +79,8 @@ def test_q_networks_fit_equation_7(small_offline):
     rng = np.random.default_rng(5)
     for i in (0, 3):
         w, z, q = qinit.q_samples(config, controllers, values, rng, i, 100)
-        with torch.no_grad():
-            pred = q_nets[i](torch.as_tensor(w), torch.as_tensor(z)).numpy()
-        # measured: rms 0.034 (sensor 1, std of Q 1.20) and 0.026 (sensor 4, std 0.22);
+        pred = q_nets[i](w, z)
+        # measured: rms 0.023 (sensor 1, std of Q 1.20) and 0.027 (sensor 4, std 0.15);
         # 0.060 at worst over seeds 0-2
         assert np.sqrt(np.mean((pred - q) ** 2)) < 0.1
 

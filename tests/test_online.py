@@ -1,5 +1,7 @@
-"""On-line learning (Sec. V): the LM step, Monte Carlo and bootstrapped targets, policy
-improvement, schedules, exploration, verification period and determinism."""
+"""On-line learning (Sec. V): the LM fit against MINPACK's (its steps' algebra:
+tests/test_levenberg_marquardt.py), Monte Carlo and bootstrapped targets, policy
+improvement, schedules, exploration, batched flights, verification period and
+determinism."""
 
 import copy
 import dataclasses
@@ -8,52 +10,31 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
-import torch
 from scipy.optimize import least_squares
 
 from conftest import small_config
 from mhd_repro.design.closed_loop import policy_log_alpha, rollout
 from mhd_repro.config import load_config
 from mhd_repro.online.flight import exploration_offset, trajectory
-from mhd_repro.design.networks import QNetwork
-from mhd_repro.online.levenberg_marquardt import (Damping, DampedStep, flat_parameters, jacobian,
-                                                  lm_fit)
+from mhd_repro.design import mlp
+from mhd_repro.online import levenberg_marquardt as lm
 from mhd_repro.online import bootstrapped, sequential, simultaneous
 from mhd_repro.online.common import make_learner, monte_carlo_samples, period_states
 
 
 def test_lm_matches_scipy_least_squares():
+    # A one-sigmoid network, y = w2 s(w1 x + b1) + b2 (theta = [w1, b1, w2, b2]), fitted
+    # to noisy samples of itself: the LM kernels and MINPACK's LM reach the same minimum.
     rng = np.random.default_rng(0)
-    x = np.linspace(0, 2, 40)
-    y = 1.5 * np.exp(-1.3 * x) + 0.2 + 0.01 * rng.standard_normal(40)
-    ref = least_squares(lambda p: p[0] * np.exp(p[1] * x) + p[2] - y, [1.0, -1.0, 0.0],
+    x = np.linspace(-3, 3, 40)[:, None]
+    y = mlp.evaluate(np.array([1.3, 0.4, 1.5, 0.2]), x, 1, 1)[:, 0] \
+        + 0.01 * rng.standard_normal(40)
+    start = np.array([1.0, 0.0, 1.0, 0.0])
+    ref = least_squares(lambda th: mlp.evaluate(th, x, 1, 1)[:, 0] - y, start,
                         method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    f = lambda th, xx: th[0] * torch.exp(th[1] * xx) + th[2]  # noqa: E731
-    theta = lm_fit(f, torch.tensor([1.0, -1.0, 0.0], dtype=torch.float64), torch.tensor(x),
-                   torch.tensor(y), Damping(mu=1.0, floor=1e-12), 100)
-    np.testing.assert_allclose(theta.numpy(), ref.x, atol=1e-7)
-
-
-@pytest.mark.parametrize("samples", [30, 150, 400])
-def test_the_sample_space_step_is_the_weight_space_step(samples):
-    # The push-through identity (J^T J + mu I)^-1 J^T = J^T (J J^T + mu I)^-1 on a Q
-    # network's Jacobian (221 weights) at the damping floor and far above it; auto picks
-    # the sample space only below 221 samples.
-    q = QNetwork(torch.Generator().manual_seed(0))
-    x = torch.randn(samples, 9, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
-    jac = jacobian(q.net)(flat_parameters(q.net), x)
-    r = torch.randn(samples, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
-    assert DampedStep(jac, r).sample_space == (samples < jac.shape[1])
-    for mu in (1e-2, 1.0, 1e3):
-        weight = DampedStep(jac, r, sample_space=False)(mu)
-        sample = DampedStep(jac, r, sample_space=True)(mu)
-        direct = torch.linalg.solve(jac.T @ jac + mu * torch.eye(jac.shape[1], dtype=jac.dtype),
-                                    -jac.T @ r)
-        np.testing.assert_allclose(weight.numpy(), direct.numpy(), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(sample.numpy(), direct.numpy(), rtol=0,
-                                   atol=1e-9 * float(direct.abs().max()))
-    with pytest.raises(ValueError, match="positive"):
-        DampedStep(jac, r)(0.0)
+    theta = start.copy()
+    lm.fit(theta, x, y, 1, lm.Damping(mu=1.0, floor=1e-12), 100)
+    np.testing.assert_allclose(theta, ref.x, atol=1e-7)      # measured: 3e-9
 
 
 def test_schedule_lengths_are_the_papers():
@@ -88,7 +69,6 @@ def test_exploration_touches_one_section():
 @pytest.fixture
 def learner(small_offline):
     config, design, q_nets, _ = small_offline
-    torch.set_num_threads(1)            # as the stage runs; tiny LM solves crawl on 2 threads
     return make_learner(config, "simultaneous", design, q_nets, 40, 0.2)
 
 
@@ -102,8 +82,18 @@ def test_monte_carlo_targets_are_sums_of_section_utilities(learner):
             np.testing.assert_array_equal(s.state, episode.states[0, i])
 
 
+def test_a_controller_changed_inside_a_batched_flight_is_an_error(learner):
+    # The passes of a flight are flown at once by the controllers in force at its start:
+    # a change before its last pass is consumed would not be flown, so it is refused.
+    flight = learner.flight(3)
+    next(flight)
+    learner.controllers[1].theta[0] += 1e-3
+    with pytest.raises(RuntimeError, match="controllers changed inside a flight"):
+        next(flight)
+
+
 def _weights(networks):
-    return [flat_parameters(n.net) for n in networks]
+    return [n.theta.copy() for n in networks]
 
 
 @pytest.mark.parametrize("sensor", [1, 3])
@@ -112,9 +102,9 @@ def test_policy_improvement_lowers_the_actual_cost_to_go_on_its_states(learner, 
     # section, the batch LM fit of its Q network on their Monte Carlo samples, then the
     # improvement on their states. Judged on the actual plant, not on Q: the passes
     # flown again from the sensor under the improved controller cost less on average
-    # (measured: -0.0073 for sensor 2, -0.349 for sensor 4). Without the fit the off-line
-    # Q, fitted on the nominal model, can point the wrong way: +0.033 for sensor 2 on
-    # Case 2's flight.
+    # (measured: -0.113 for sensor 2, -0.379 for sensor 4). Without the fit the off-line
+    # Q, fitted on the nominal model, can point the wrong way: it did for sensor 2 on
+    # Case 2's flight with the torch-era design (+0.033; -0.083 with this one).
     samples = [monte_carlo_samples(learner.time_step(explore=sensor)[0], sensor)[sensor]
                for _ in range(20)]
     learner.batch_fit(sensor, samples)
@@ -128,13 +118,11 @@ def test_policy_improvement_lowers_the_actual_cost_to_go_on_its_states(learner, 
     assert after.mean() < before.mean(), after - before
     # only the improved controller moved; no Q network did
     for i, (old, new) in enumerate(zip(controllers, _weights(learner.controllers))):
-        assert torch.equal(old, new) == (i != sensor), i
-    assert all(map(torch.equal, q_nets, _weights(learner.q_networks)))
+        assert np.array_equal(old, new) == (i != sensor), i
+    assert all(map(np.array_equal, q_nets, _weights(learner.q_networks)))
     # the reported numbers are the networks' own
     z_after = policy_log_alpha(learner.controllers[sensor], states)
-    with torch.no_grad():
-        q = [learner.q_networks[sensor](torch.as_tensor(states), torch.as_tensor(z)).mean().item()
-             for z in (z_before, z_after)]
+    q = [float(learner.q_networks[sensor](states, z).mean()) for z in (z_before, z_after)]
     assert [result["q_before"], result["q_after"]] == pytest.approx(q, rel=1e-12)
     rms = np.sqrt(np.mean((z_after - z_before) ** 2))
     assert result["rms_log_alpha_change"] == pytest.approx(rms, rel=1e-9)
@@ -147,7 +135,7 @@ def test_a_zero_step_limit_changes_no_weight(learner):
     learner.step_limit = 0.0
     result = learner.improve(1, states)
     assert result["accepted_steps"] == 0 and result["rms_log_alpha_change"] == 0.0
-    assert all(map(torch.equal, controllers, _weights(learner.controllers)))
+    assert all(map(np.array_equal, controllers, _weights(learner.controllers)))
 
 
 def test_bootstrapped_target_is_equation_18(learner):
@@ -157,8 +145,7 @@ def test_bootstrapped_target_is_equation_18(learner):
     (sample,) = bootstrapped.bootstrapped_targets(
         learner, 1, [bootstrapped.Transition(w1, z1, u1, w2)])
     z2 = policy_log_alpha(learner.controllers[2], w2[None])
-    with torch.no_grad():
-        q2 = learner.q_networks[2](torch.as_tensor(w2[None]), torch.as_tensor(z2)).item()
+    q2 = float(learner.q_networks[2](w2[None], z2)[0])
     assert sample.target == pytest.approx(u1 + q2, rel=1e-12)
     np.testing.assert_array_equal(sample.state, w1)
     (choked,) = bootstrapped.bootstrapped_targets(
@@ -216,18 +203,17 @@ def _recorded_run(case, small_offline):
     lrn = make_learner(config, case, design, q_nets, module.steps(config),
                        config.raw["online"]["cases"][case]["step_limit"])
     rec = Recorded(lrn, config)
-    torch.set_num_threads(1)            # as the stage runs; tiny LM solves crawl on 2 threads
-    time_step, evaluate, batch_fit = lrn.time_step, lrn.evaluate, lrn.batch_fit
+    flight, evaluate, batch_fit = lrn.flight, lrn.evaluate, lrn.batch_fit
     improve, record_improvement = lrn.improve, lrn.record_improvement
 
     def snapshot():
         rec.snapshots.append((lrn.step, copy.deepcopy(lrn.controllers),
                               copy.deepcopy(lrn.q_networks)))
 
-    def recording_time_step(explore=None):
-        episode, explored = time_step(explore)
-        rec.episodes.append((lrn.step - 1, episode, explored))
-        return episode, explored
+    def recording_flight(count, explore=None, exploring=True):
+        for episode, explored in flight(count, explore, exploring):
+            rec.episodes.append((lrn.step - 1, episode, explored))
+            yield episode, explored
 
     def recording_evaluate(sensor, samples):
         rec.evaluations.append((lrn.step - 1, sensor, list(samples)))
@@ -245,7 +231,7 @@ def _recorded_run(case, small_offline):
         record_improvement(details)
         snapshot()
 
-    lrn.time_step, lrn.evaluate = recording_time_step, recording_evaluate
+    lrn.flight, lrn.evaluate = recording_flight, recording_evaluate
     lrn.batch_fit = recording_batch_fit
     lrn.improve, lrn.record_improvement = recording_improve, recording_record_improvement
     snapshot()
@@ -342,7 +328,7 @@ def test_each_pass_updates_the_q_networks_its_case_evaluates(case, recorded):
 def _moved(before, after):
     """Indices of the networks whose weights differ between two copies of a list."""
     return {i for i, (a, b) in enumerate(zip(_weights(before), _weights(after)))
-            if not torch.equal(a, b)}
+            if not np.array_equal(a, b)}
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -381,9 +367,7 @@ def test_case_3_bootstrapped_targets_reach_the_learned_sensors_fits(recorded):
             target = float(ep.utility[0, learned])
             if np.all(np.isfinite(w_next)):
                 z = policy_log_alpha(controllers[learned + 1], w_next[None])
-                with torch.no_grad():
-                    target += q_nets[learned + 1](torch.as_tensor(w_next[None]),
-                                                  torch.as_tensor(z)).item()
+                target += float(q_nets[learned + 1](w_next[None], z)[0])
             expected.append((ep.states[0, learned], ep.log_alpha[0, learned], target))
         lists = [samples for k, sensor, samples in rec.evaluations
                  if first <= k < end and sensor == learned]
@@ -403,7 +387,6 @@ def test_case_3_bootstrapped_targets_reach_the_learned_sensors_fits(recorded):
 def test_same_seed_same_history(small_offline, recorded):
     a = recorded("simultaneous").learner
     config, design, q_nets, _ = small_offline
-    torch.set_num_threads(1)
     b = make_learner(config, "simultaneous", design, q_nets, simultaneous.steps(config),
                      config.raw["online"]["cases"]["simultaneous"]["step_limit"])
     simultaneous.learn(b)
@@ -451,6 +434,7 @@ def test_the_exploration_band_keeps_every_state_within_the_explorations_reach(sm
                               - z_points).max()
     assert moved["exploration_band"] <= reach
     assert moved["paper"] > reach, moved
-    # Not a guarantee of the band, a measurement: 0.19-0.22 here (10.9-14.1 for the paper's
-    # step), 0.17-0.24 per controller update over Case 1's flights on seeds 0-2.
+    # Not a guarantee of the band, a measurement: 0.19-0.22 here (19.1-20.4 for the paper's
+    # step), 0.17-0.24 per controller update over Case 1's flights on seeds 0-2 (the
+    # torch-era results).
     assert unseen["exploration_band"] < 1.5 * reach < unseen["paper"], unseen

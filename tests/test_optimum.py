@@ -94,8 +94,8 @@ def test_command_writes_what_load_optimum_reads(config, tmp_path):
     assert run(parser.parse_args(["optimum", "--config", str(path), "--out-dir",
                                   str(tmp_path)])) == 0
     saved = load_optimum(tmp_path)
-    assert list(saved.currents.columns) == ["plant", "altitude_km", "mach", "group", "current"]
-    assert len(saved.currents) == 2 * config.channel.groups
+    assert list(saved.currents) == ["plant", "altitude_km", "mach", "group", "current"]
+    assert all(len(column) == 2 * config.channel.groups for column in saved.currents.values())
     # Every number of optimum.json re-derived from the currents in the CSV: flown on the
     # plant, re-integrated with the solve_ivp reference, and averaged.
     inlet = Plant(config).inlet(30.0, 8.0)

@@ -7,7 +7,7 @@ import pytest
 
 from mhd_repro import outputs
 
-OUTPUTS = {"metrics": "metrics.json", "networks": "networks.pt"}
+OUTPUTS = {"metrics": "metrics.json", "networks": "networks.npz"}
 
 
 def parse(*argv, default=None):
@@ -18,16 +18,16 @@ def parse(*argv, default=None):
 
 def test_each_output_goes_where_its_option_says(tmp_path):
     args = parse("--output", f"metrics={tmp_path / 'a' / 'm.json'}",
-                 "--output", f"networks={tmp_path / 'b' / 'n.pt'}")
+                 "--output", f"networks={tmp_path / 'b' / 'n.npz'}")
     paths = outputs.paths(args, OUTPUTS)
-    assert paths == {"metrics": tmp_path / "a" / "m.json", "networks": tmp_path / "b" / "n.pt"}
+    assert paths == {"metrics": tmp_path / "a" / "m.json", "networks": tmp_path / "b" / "n.npz"}
     assert (tmp_path / "a").is_dir() and (tmp_path / "b").is_dir()
 
 
 def test_the_others_go_under_the_out_dir(tmp_path):
-    args = parse("--out-dir", str(tmp_path), "--output", f"networks={tmp_path / 'x.pt'}")
+    args = parse("--out-dir", str(tmp_path), "--output", f"networks={tmp_path / 'x.npz'}")
     assert outputs.paths(args, OUTPUTS) == {"metrics": tmp_path / "metrics.json",
-                                            "networks": tmp_path / "x.pt"}
+                                            "networks": tmp_path / "x.npz"}
     assert outputs.paths(parse(), OUTPUTS, tmp_path / "d")["metrics"] == \
         tmp_path / "d" / "metrics.json"
 

@@ -1,18 +1,22 @@
 """The same bits on another CPU: every stage of a shrunken chain (``tiny_chain.py``: plant
 validation, optimum, off-line design, Q init, Cases 1-3, the baselines ``model_based`` and
 ``spsa``) run as the workflow runs them, natively and under ``qemu-x86_64 -cpu Haswell``,
-and every output compared bit for bit (JSON but for wall times, CSV byte for byte,
-tensors with ``torch.equal``).
+and every output compared bit for bit (``tiny_chain.same``): the networks' ``.npz``
+arrays key by key, same dtype, shape and bytes (the zip's timestamps aside), JSON and CSV
+byte for byte (the results carry no wall times).
 
 Under the emulator every library reads a Haswell through CPUID (AVX2 and FMA, no
-AVX-512) and takes the code paths it takes on one: MKL, OpenBLAS, numpy's dispatch,
-glibc's libm, LLVM's code for numba. numba's kernels are compiled natively for the
-emulated CPU first (a third run, which also checks that numba's target changes no bit)
-and loaded from that cache under the emulator, where LLVM would take minutes.
+AVX-512) and takes the code paths it takes on one: OpenBLAS, numpy's dispatch, glibc's
+libm, LLVM's code for numba. numba's kernels (the plant, its adjoint and the networks,
+``design/mlp.py``) are compiled natively for the emulated CPU first (a third run, which
+also checks that numba's target changes no bit) and loaded from that cache under the
+emulator, where LLVM would take minutes. No stage imports torch (tests/test_imports.py),
+so torch's and MKL's code paths are no longer on the results' path.
 
-Measured on a 2-core AVX-512 machine, 2 stages at a time: native chain 22 s (43 s of
-stage time), emulated 4 min 41 s (543 s of stage time: qemu runs the stages ~10x slower,
-and ~20 s of each is importing torch); the whole module 5.5 min.
+Measured on a 2-core AVX-512 machine, 2 stages at a time, while the networks were still
+torch modules (each emulated stage then spent ~20 s importing torch): native chain 22 s
+(43 s of stage time), emulated 4 min 41 s (543 s of stage time: qemu runs the stages ~10x
+slower); the whole module 5.5 min.
 """
 
 import shutil

@@ -35,12 +35,12 @@ CASES = ("simultaneous", "sequential", "bootstrapped")
 BASELINES = ("model_based", "spsa")
 OUTPUTS = [
     "baselines/model_based/flight_log.csv", "baselines/model_based/metrics.json",
-    "baselines/model_based/networks.pt", "baselines/spsa/flight_log.csv",
-    "baselines/spsa/metrics.json", "baselines/spsa/networks.pt",
-    "offline/design.pt", "offline/design_metrics.json", "offline/q_networks.pt",
+    "baselines/model_based/networks.npz", "baselines/spsa/flight_log.csv",
+    "baselines/spsa/metrics.json", "baselines/spsa/networks.npz",
+    "offline/design.npz", "offline/design_metrics.json", "offline/q_networks.npz",
     "offline/qinit_metrics.json",
     *[f"online/{case}/{name}" for case in sorted(CASES)
-      for name in ("flight_log.csv", "metrics.json", "networks.pt", "verification.csv")],
+      for name in ("flight_log.csv", "metrics.json", "networks.npz", "verification.csv")],
     "optimum/optimum.json", "optimum/optimum_currents.csv",
     "plant/validation.json", "plant/validation_figure.json",
 ]
@@ -114,7 +114,7 @@ def stages(out: Path) -> list[tuple[str, list[str], set[str]]]:
     every stage, writing under ``out``, in the order a single worker runs them (the long
     chain first)."""
     off, opt = out / "offline", out / "optimum"
-    design, q = off / "design.pt", off / "q_networks.pt"
+    design, q = off / "design.npz", off / "q_networks.npz"
     return [
         ("offline", ["offline", "--out-dir", off], set()),
         ("optimum", ["optimum", "--out-dir", opt], set()),
@@ -211,29 +211,23 @@ def outputs(out: Path) -> list[Path]:
                   and p.name not in {"config.yaml", "times.json"})
 
 
-def tensors(path: Path) -> list:
-    import torch
+def arrays(path: Path) -> dict:
+    """The arrays of a saved networks file (``.npz``), by key."""
+    import numpy as np
 
-    def flat(node):
-        if isinstance(node, torch.Tensor):
-            return [node]
-        if isinstance(node, dict):
-            return [t for item in node.values() for t in flat(item)]
-        if isinstance(node, (list, tuple)):
-            return [t for item in node for t in flat(item)]
-        return []
-    return flat(torch.load(path, weights_only=True))
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
 
 
 def same(a: Path, b: Path) -> bool:
-    """Whether two result files are bit-identical: tensors equal, every other file byte for
-    byte (the results carry no wall times)."""
-    if a.suffix == ".pt":
-        import torch
-
-        ta, tb = tensors(a), tensors(b)
-        return (len(ta) == len(tb) > 0
-                and all(x.dtype == y.dtype and torch.equal(x, y) for x, y in zip(ta, tb)))
+    """Whether two result files are bit-identical: arrays equal bit for bit (``.npz``:
+    the zip's timestamps aside), every other file byte for byte (the results carry no
+    wall times)."""
+    if a.suffix == ".npz":
+        xa, xb = arrays(a), arrays(b)
+        return (sorted(xa) == sorted(xb) and len(xa) > 0
+                and all(xa[k].dtype == xb[k].dtype and xa[k].shape == xb[k].shape
+                        and xa[k].tobytes() == xb[k].tobytes() for k in xa))
     return a.read_bytes() == b.read_bytes()         # CSV: the same digits
 
 

@@ -1,6 +1,7 @@
 """``mhd-repro bench``: the batched plant against the solve_ivp reference, and the on-line
-learner and the off-line design against their previous implementation
-(``bench_stages.py``), each pair in one process.
+learner, the Q initialisation and the off-line design with the numba kernels against the
+torch formulation they replaced (``bench_stages.py``), each pair in one process. torch is
+imported only for those three parts.
 
 Passes are random flight conditions in the envelope with smooth, controller-like current
 profiles (per section, 5 Gaussian bumps with log-uniform heights, as the controllers'
@@ -15,6 +16,7 @@ import argparse
 import json
 import os
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -24,7 +26,7 @@ from .design.networks import gaussian_basis
 from .physics.plant import Plant
 from .physics.reference import reference_pass
 
-PARTS = ("plant", "learner", "design")
+PARTS = ("plant", "learner", "qinit", "design")
 BATCHES = (1, 100, 10_000)
 REFERENCE_PASSES = 5
 """solve_ivp takes ~0.03-0.5 s a pass: a handful gives its rate."""
@@ -44,7 +46,7 @@ def smooth_currents(rng: np.random.Generator, n: int, config: Config) -> np.ndar
     Gaussian basis (``networks.gaussian_basis``, spec section 4)."""
     per = config.groups_per_section
     sections = config.channel.sensors - 1
-    phi = gaussian_basis(per).numpy()                                 # (per, 5)
+    phi = gaussian_basis(per)                                         # (per, 5)
     low, high = np.log(BUMP_HEIGHTS[0]), np.log(BUMP_HEIGHTS[1])
     alpha = np.exp(rng.uniform(low, high, size=(n, sections, phi.shape[1])))
     return np.einsum("nsj,kj->nsk", alpha, phi).reshape(n, sections * per)
@@ -159,46 +161,133 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-repeats", type=int, default=LATENCY_REPEATS,
                         help="single passes timed for the latency")
     parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
-                        help="what to time (default: all; the learner and the design take "
-                             "about a minute each, twice: as shipped and as before)")
+                        help="what to time (default: all); learner, qinit and design each "
+                             "with the numba kernels and with the torch formulation, "
+                             "alternately")
+    parser.add_argument("--repeats", type=int, default=None, metavar="N",
+                        help="rounds of the two formulations per part (default "
+                             "bench_stages.REPEATS, 2)")
+    parser.add_argument("--design", type=Path, default=None,
+                        help="the design the learner flies and the Q initialisation starts "
+                             "from (default: a small one, made untimed)")
+    parser.add_argument("--q-networks", type=Path, default=None,
+                        help="the learner's Q networks (needed with --design)")
     parser.add_argument("--full-design", action="store_true",
                         help="time the design at the config's settings (minutes) instead "
                              "of small ones")
+    parser.add_argument("--full-qinit", action="store_true",
+                        help="time the Q initialisation at the config's settings instead "
+                             "of small ones")
+
+
+def _times(r: dict, unit=None) -> list[str]:
+    """Each round's times of a part, then the ratio torch / numba."""
+    lines = []
+    for k, (n, t) in enumerate(zip(r["seconds"]["numba"], r["seconds"]["torch"])):
+        order = "numba first" if k % 2 == 0 else "torch first"
+        rate = f" ({unit / n:.1f} and {unit / t:.1f} passes/s)" if unit else ""
+        lines.append(f"  round {k + 1} ({order}): numba {n:.2f} s, torch {t:.2f} s{rate}")
+    per = r["ratio_per_round"]
+    lines.append(f"  torch / numba: x{r['ratio']:.2f} (medians of {len(per)} rounds; per "
+                 f"round x{min(per):.2f}-x{max(per):.2f})")
+    return lines
+
+
+def _ran(r: dict) -> str:
+    calls = ", ".join(f"{k} {v}" for k, v in sorted(r["torch_calls"].items()))
+    leak = "; NUMBA RUNS CALLED TORCH" if r["torch_calls_in_numba_runs"] else ""
+    repro = "" if all(r["rounds_reproduce"].values()) else "; ROUNDS DIFFER"
+    return f"  torch calls in its run: {calls}{leak}{repro}"
+
+
+def _fits(work: dict) -> str:
+    return (f"{work['lbfgs_runs']} L-BFGS runs, {work['lbfgs_iteration_limits']} iterations "
+            f"allowed, {work['lbfgs_iterations']} made, {work['lbfgs_evaluations']} "
+            f"evaluations")
+
+
+def _lockstep(probe: dict) -> str:
+    return (f"  lockstep probe (the first fit again, {probe['iterations']} iterations on "
+            f"{probe['samples']} samples): loss {probe['loss']['numba']:.10g} numba, "
+            f"{probe['loss']['torch']:.10g} torch, relative difference "
+            f"{probe['relative_difference']:.1e} (tolerance {probe['tolerance']:g}): "
+            f"{'agree' if probe['agree'] else 'DISAGREE'}")
 
 
 def format_stages(result: dict) -> str:
-    """The learner's and the design's timings as human-readable lines."""
+    """The learner's, the Q initialisation's and the design's timings as lines."""
     lines = []
+    same = {True: "the same", False: "DIFFERENT"}
     if "learner" in result:
         r = result["learner"]
-        lines.append(f"on-line learner (Case 1's loop, synthetic networks, {r['passes']} passes): "
-                     f"{r['passes_per_s']:.1f} passes/s ({r['seconds']:.1f} s) against "
-                     f"{r['previous_passes_per_s']:.1f} passes/s before: x{r['speedup']:.2f}"
-                     f"{'' if r['same_passes'] else ' (the two flew DIFFERENT passes)'}")
+        s, wn, wt = r["settings"], r["work"]["numba"], r["work"]["torch"]
+        source = "a small design made for the bench" if r["synthetic_design"] else r["design"]
+        lines += [f"on-line learner: Case 1, {s['improvements']} periods of "
+                  f"{s['evaluation_steps']} passes (window {s['window']}, batch fits of "
+                  f"{s['batch_iterations']} LM iterations, {s['candidates']} improvement "
+                  f"candidates), on {source}", *_times(r, r["passes"]),
+                  f"  passes/s: numba {r['passes_per_s']['numba']:.1f}, torch "
+                  f"{r['passes_per_s']['torch']:.1f}",
+                  f"  work: {same[r['same_work']]} both ways: {wn['passes']} passes, "
+                  f"{wn['lm_steps']} LM steps, {wn['lm_fits']} batch fits, "
+                  f"{wn['improvements']} improvements (torch: {wt['passes']}, "
+                  f"{wt['lm_steps']}, {wt['lm_fits']}, {wt['improvements']}); the same "
+                  f"flight conditions and explorations: {'yes' if r['same_flight'] else 'NO'}, "
+                  f"exit Mach within {r['max_exit_mach_difference']:.1e}",
+                  f"  final 9-point mean cost: numba {r['final_mean_cost']['numba']:.12g}, "
+                  f"torch {r['final_mean_cost']['torch']:.12g}, |difference| "
+                  f"{r['final_mean_cost_difference']:.1e} (tolerance {r['tolerance']:g}): "
+                  f"{'agree' if r['agree'] else 'DISAGREE'}; Q networks' verification "
+                  f"values within {r['max_network_q_difference']:.1e}", _ran(r)]
+    if "qinit" in result:
+        r = result["qinit"]
+        wn, wt = r["work"]["numba"], r["work"]["torch"]
+        size = ("the config's settings" if r["settings"] == "config" else
+                ", ".join(f"{k} {v}" for k, v in r["settings"].items()))
+        source = "a small design made for the bench" if r["synthetic_design"] else r["design"]
+        rms = {f: ", ".join(f"{v:.4g}" for v in r["held_out_rms"][f]) for f in r["held_out_rms"]}
+        lines += [f"Q initialisation ({size}) of {source}", *_times(r),
+                  f"  work: {same[r['same_work']]} both ways: samples per sensor "
+                  f"{wn['samples']}; numba {_fits(wn)}; torch {_fits(wt)}",
+                  f"  held-out RMS per sensor: numba {rms['numba']}; torch {rms['torch']} "
+                  f"(up to {r['max_relative_rms_difference']:.1%} apart; a one-ulp start "
+                  f"moves them by {r['one_ulp_spread']})", _lockstep(r["lockstep"]),
+                  _ran(r)]
     if "design" in result:
         r = result["design"]
-        size = "the config's settings" if r["settings"] == "config" else "small settings"
-        lines.append(f"off-line design ({size}): {r['seconds']:.1f} s against "
-                     f"{r['previous_seconds']:.1f} s before: x{r['speedup']:.2f}; same bits: "
-                     f"{'yes' if r['same_bits'] else 'NO'}")
+        wn, wt = r["work"]["numba"], r["work"]["torch"]
+        size = ("the config's settings" if r["settings"] == "config" else
+                ", ".join(f"{k} {v}" for k, v in r["settings"].items()))
+        lines += [f"off-line design ({size})", *_times(r),
+                  f"  work: {same[r['same_work']]} both ways: predictor samples "
+                  f"{wn['predictor_samples']}; numba {_fits(wn)}; torch {_fits(wt)}",
+                  f"  9-point mean cost on the nominal model: numba "
+                  f"{r['nominal_mean_cost']['numba']:.5f}, torch "
+                  f"{r['nominal_mean_cost']['torch']:.5f} (a one-ulp start moves it by "
+                  f"{r['one_ulp_spread']})", _lockstep(r["lockstep"]), _ran(r)]
+    if lines:
+        lines.insert(0, "numba kernels against the torch formulation (torch on one thread; "
+                        "the same work both ways, not the same bits):")
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print it; always exit 0 (the goals are reported, not enforced)."""
-    from . import bench_stages
     config = load_config(args.config, args.overrides)
     result = {}
     if "plant" in args.parts:
         result = benchmark(config, batches=tuple(args.batches),
                            reference_passes=args.reference_passes,
                            latency_repeats=args.latency_repeats)
-    if "learner" in args.parts:
-        result["learner"] = bench_stages.learner_benchmark(config)
-    if "design" in args.parts:
-        result["design"] = bench_stages.design_benchmark(config, full=args.full_design)
+    stages = [p for p in args.parts if p != "plant"]
+    if stages:
+        from . import bench_stages      # imports torch
+        repeats = bench_stages.REPEATS if args.repeats is None else args.repeats
+        result.update(bench_stages.run_parts(
+            config, stages, args.design, args.q_networks, full_design=args.full_design,
+            full_qinit=args.full_qinit, repeats=repeats))
     text = [format_table(result)] if "plant" in args.parts else []
-    if set(args.parts) & {"learner", "design"}:
+    if stages:
         text.append(format_stages(result))
     print(json.dumps(result, indent=2) if args.json else "\n".join(text))
     return 0

@@ -25,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "one pass through the channel at a flight condition"),
     "validate": ("mhd_repro.physics.validation",
                  "plant validation: the batched plant against the solve_ivp reference"),
-    "bench": ("mhd_repro.bench", "time the plant, the on-line learner and the design"),
+    "bench": ("mhd_repro.bench", "time the plant; the on-line learner, the Q initialisation and the design against torch"),
     "optimum": ("mhd_repro.design.optimum", "direct optimum of the 100 beam currents"),
     "offline": ("mhd_repro.design.offline", "off-line DP design on the nominal model (Ref. 10)"),
     "qinit": ("mhd_repro.design.qinit", "Q-network initialisation from the design (Eq. 7)"),

@@ -448,9 +448,15 @@ def _baselines(data: dict[str, Any]) -> Baselines:
                               "spsa": _build(Spsa, data["spsa"])})
 
 
+def read_yaml(text: str) -> Any:
+    """YAML as ``yaml.safe_load`` reads it, by libyaml's parser where PyYAML has it (a
+    tenth of the pure-Python parser's 0.2 s on the config and its schema)."""
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+
+
 def check(data: dict[str, Any]) -> None:
     """Raise ConfigError naming the offending key if ``data`` breaks the schema."""
-    schema = yaml.safe_load(SCHEMA.read_text())
+    schema = read_yaml(SCHEMA.read_text())
     error = jsonschema.exceptions.best_match(
         jsonschema.Draft202012Validator(schema).iter_errors(data))
     if error is not None:
@@ -481,7 +487,7 @@ def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -
     ``overrides`` (``KEY=VALUE``, see :func:`override`) applied first."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
     try:
-        data = yaml.safe_load(path.read_text())
+        data = read_yaml(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"config file not found: {path}") from None
     for item in overrides:
@@ -503,7 +509,7 @@ def override(data: dict[str, Any], item: str) -> None:
         node = node.get(name) if isinstance(node, dict) else None
     if not isinstance(node, dict) or last not in node:
         raise ConfigError(f"config key '{key}' (override): no such key")
-    node[last] = yaml.safe_load(text)
+    node[last] = read_yaml(text)
 
 
 def section_overrides(section: str, values: dict[str, Any]) -> list[str]:

@@ -10,13 +10,11 @@ from pathlib import Path
 
 import gymnasium
 import numpy as np
-import torch
 from gymnasium import spaces
 
-from .design.closed_loop import section_currents
 from .config import Config, load_config
 from .online.flight import Trajectory, trajectory
-from .design.networks import N_BASIS, Controller
+from .design.networks import N_BASIS, basis_currents, gaussian_basis
 from .physics.plant import Plant, mach_number
 
 ALPHA_MIN = 1e-3
@@ -88,9 +86,8 @@ class ChannelEnv(gymnasium.Env):
         self.flight, self.observation, self.action = flight, observation, action
         self.sections = self.config.channel.sensors - 1
         lim = self.config.limits
-        # only its fixed Gaussian layer is used: the currents of a given log alpha (Eq. 4)
-        self._basis = Controller(torch.Generator(), groups=self.config.groups_per_section,
-                                 current_max=lim.current_max)
+        # the controllers' fixed Gaussian layer: the currents of a given log alpha (Eq. 4)
+        self._basis = gaussian_basis(self.config.groups_per_section)
         self._log_alpha_box = (np.log(ALPHA_MIN), np.log(lim.current_max))
         if observation == "raw":
             self.observation_space = spaces.Box(0.0, np.inf, (4,), np.float64)
@@ -165,7 +162,7 @@ class ChannelEnv(gymnasium.Env):
         if self.action == "normalised":
             lo, hi = self._log_alpha_box
             z = lo + (z + 1.0) * 0.5 * (hi - lo)
-        currents = section_currents(self._basis, z[None])
+        currents = basis_currents(z[None], self._basis, self.config.limits.current_max)
         state, utility, choked, x_choke = self.plant.section(self._state, currents,
                                                               self._section)
         if choked[0]:

@@ -31,16 +31,18 @@ another CPU through CPUID, against the native run:
   multiply-adds: AVX2 and AVX-512 builds give the same bits (measured with
   ``NUMBA_CPU_NAME`` and ``NUMBA_CPU_FEATURES`` both set to the emulated Haswell's: the
   name alone keeps the host's features, AVX-512 included).
-- Threads: every training stage runs torch and MKL on one thread; numba's parallel
-  kernels split the batch, never a sum.
+- Threads: the training stages run numba on one thread (``NUMBA_NUM_THREADS=1`` in the
+  rules); numba's parallel kernels (the plant's large batches) split the batch, never a sum.
 
-What remains is glibc's libm (exp, log, pow), which every library above calls on its
-scalar path; glibc picks an FMA build of them on CPUs with AVX2 and FMA (x86-64-v3: Intel
-since 2013, AMD since 2015). torch's own float64 exp, log, sqrt and sigmoid are not
-correctly rounded and follow no pin (their sqrt changed bits under the emulated Haswell):
-the networks, the stages and the L-BFGS line search take them from ``portable.py``
-instead (numpy's libm and IEEE square root). Older CPUs, other operating systems or
-architectures, other glibc, torch or numpy versions may differ in the last bits.
+The networks are numba kernels (``design/mlp.py`` and the modules that chain them), built
+from IEEE ``+ - * /`` and ``sqrt``, ``portable.py``'s own ``exp`` (IEEE operations alone)
+and glibc's ``log``, with every sum in an order the source fixes: no pin is needed for
+them. glibc's libm (exp, log, pow), which numpy's baseline loops and the plant's
+atmosphere and reference call, picks an FMA build on CPUs with AVX2 and FMA (x86-64-v3:
+Intel since 2013, AMD since 2015). torch is loaded by no stage but SAC (Stable-Baselines3,
+whose arithmetic is reproducible on one machine only) and by the tests' torch oracles; the
+torch and MKL pins stay for them. Older CPUs, other operating systems or architectures,
+other glibc or numpy versions may differ in the last bits.
 
 :func:`configure` runs when the package is imported, before numpy or torch load;
 :func:`check` tells whether the libraries really run so (a library loaded before the
@@ -73,6 +75,45 @@ MKL_CBWR_COMPATIBLE_STRICT = 0x10003
 """``mkl_cbwr_get(MKL_CBWR_ALL)`` in COMPATIBLE branch with the STRICT flag (mkl.h)."""
 
 
+NUMBA_CACHE_ROOT = "NUMBA_CACHE_DIR"
+"""numba's cache directory variable: :func:`configure` points it at :func:`numba_cache_dir`."""
+UNCOMPILED = ("analysis", "plots")
+"""Subpackages with no numba kernel (tests/test_figures.py checks they load no numba)."""
+
+
+def source_digest() -> str:
+    """A digest of the package's sources that its numba kernels can depend on (every
+    module but :data:`UNCOMPILED`'s): 16 hex digits of SHA-256 over paths and bytes."""
+    import hashlib
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        relative = path.relative_to(package)
+        if relative.parts[0] in UNCOMPILED:
+            continue
+        digest.update(str(relative).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+def numba_cache_dir(base: str | None = None) -> str:
+    """Where numba caches the kernels: ``base`` (default ``$NUMBA_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/mhd-repro/numba``, ``~/.cache`` without it) / the source digest.
+
+    numba checks only the timestamp of the file that defines a cached function, not of
+    the files it calls into: after an edit of ``design/mlp.py``, ``design/objectives.py``'s
+    cached kernels would keep the old network code inlined (measured: a derivative broken
+    on purpose in ``mlp.row_backward`` left ``online/improvement.py``'s cached kernel right).
+    A cache per digest of the sources compiles anew after any edit (numba keeps each source
+    directory's kernels in a subdirectory of its own below it)."""
+    if base is None:
+        base = os.environ.get(NUMBA_CACHE_ROOT) or os.path.join(
+            os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+            "mhd-repro", "numba")
+    return os.path.join(base, source_digest())
+
+
 def configure() -> None:
     """Force the portable settings into this process's environment (and its children's).
 
@@ -85,6 +126,8 @@ def configure() -> None:
     for name in CLEARED:
         os.environ.pop(name, None)
     os.environ.update(SETTINGS)
+    if not os.environ.get(NUMBA_CACHE_ROOT, "").endswith(source_digest()):
+        os.environ[NUMBA_CACHE_ROOT] = numba_cache_dir()
     if "OPENBLAS_CORETYPE" not in os.environ and {"avx2", "fma"} <= cpu_flags():
         os.environ["OPENBLAS_CORETYPE"] = OPENBLAS_CORE
 
@@ -109,6 +152,11 @@ def check() -> list[str]:
     STRICT branch.
     """
     problems = []
+    if "numba" in sys.modules:
+        cache = sys.modules["numba"].config.CACHE_DIR
+        if not cache.endswith(source_digest()):
+            problems.append(f"numba caches its kernels in {cache or 'the source tree'}, not in "
+                            "a directory of this source digest (stale kernels after an edit)")
     if "numpy" in sys.modules:
         from numpy.lib.introspect import opt_func_info
 

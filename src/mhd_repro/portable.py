@@ -1,234 +1,178 @@
-"""torch's transcendental functions, computed so the same inputs give the same bits on every
-x86-64 CPU with AVX2 and FMA (``numerics.py`` pins the libraries' code paths; this
-module replaces the operations whose results no pin fixes).
+"""The networks' elementary functions, with the same bits on every x86-64 CPU by
+construction: numba kernels made of IEEE ``+ - * /`` alone (and glibc's ``log``).
 
-torch's float64 ``exp``, ``log``, ``sqrt`` and ``sigmoid`` are not correctly rounded
-(its ``sqrt`` differs from the IEEE square root in 131 of 10,000 values in [1e-4, 10]
-natively, in 1,474 under ``qemu-x86_64 -cpu Haswell``; ``exp`` differs from glibc's in 59
-of 10,000), and which bits they give follows the code path the library picks for the CPU.
-Measured under the emulated Haswell: ``sqrt`` (and ``pow(x, 0.5)``, which is ``sqrt``)
-changed bits; ``exp``, ``log`` and ``sigmoid`` did not at the sizes the stages use, but
-nothing guarantees that they cannot on another CPU. So all four are routed here:
+Why not a library's ``exp``. The networks call ``exp`` about 150,000 times per loss
+evaluation of a section predictor (its sigmoid layer of 30 on 4,800 samples), so its speed
+bounds the off-line design, and its last bit is amplified by the design into a different
+design. glibc's ``exp`` is correctly rounded in practice and the same on every CPU with AVX2
+and FMA, but it is a scalar call (5-11 ns a value measured here) that no compiler can
+vectorise, and it picks another code path on a CPU without FMA. numpy's and torch's
+vectorised ``exp`` loops differ in their last bits between their AVX2 and AVX-512 builds.
 
-- the forward pass runs in numpy, whose baseline loops (``NPY_ENABLE_CPU_FEATURES=X86_V2``)
-  call glibc's libm for ``exp`` and ``log`` (the same FMA build on every AVX2 + FMA CPU)
-  and the IEEE, correctly rounded square root for ``sqrt``;
-- the backward pass uses only exactly rounded multiplications, subtractions and
-  divisions, in torch's own formulas (``exp``: g y, ``log``: g / x, ``sqrt``: g / (2 y),
-  ``sigmoid``: g (1 - y) y), so gradients and their bits do not depend on the CPU either.
-  It runs them on numpy arrays (torch's scalar build is a third of numpy's speed there),
-  the same bits as in torch; under double backward and functorch transforms, in torch.
-- the sigmoid, forward and derivative, is one numba pass (no fast-math: ``math.exp`` is
-  glibc's ``exp`` and no multiply-add is fused, so numpy's bits) instead of numpy's four
-  passes over the design's (4800, 30) hidden layers.
+So :func:`exp` is fdlibm's ``e_exp.c`` (Sun Microsystems, 1993; the algorithm of FreeBSD's
+and musl's libm), written here:
 
-Each is an ``autograd.Function`` in the ``setup_context`` form with a ``vmap`` rule (the
-functions are element-wise), so ``torch.func.jacrev`` and ``vmap`` work through them.
-:class:`Sigmoid` replaces ``nn.Sigmoid`` in the networks, and :class:`LBFGS` is torch's
-strong-Wolfe L-BFGS with a correctly rounded square root in its cubic interpolation.
-Operations left to torch (``+ - * /``, matrix products and solves under MKL's
-COMPATIBLE,STRICT branch, sums and means, ``std``, whose square root is the scalar IEEE
-one, ``pow`` with exponent 2) give the same bits on every such CPU (measured under the
-emulated Haswell; ``tests/test_portable_ops.py`` lists what a stage may call).
+    x = k ln2 + r,  k = round(x / ln2),  |r| <= ln2 / 2
+        (Cody and Waite: r = (x - k ln2_hi) - k ln2_lo, ln2_hi with 32 trailing zero
+         bits, so k ln2_hi is exact for |k| < 2^20 and x - k ln2_hi is exact)
+    c = r - r^2 (P1 + r^2 (P2 + r^2 (P3 + r^2 (P4 + r^2 P5))))     (Remez, |error| < 2^-59)
+    exp(r) = 1 - ((k ln2_lo - r c / (2 - c)) - (x - k ln2_hi))
+    exp(x) = 2^k exp(r)                                  (exact: a power of two, no rounding)
+
+fdlibm's error analysis bounds the result within 1 ulp of the true value; measured against
+``np.exp`` in 80-bit extended precision, the largest error here is 0.89 ulp over 10^6
+values in [-708, 709] (tests/test_portable.py), against 0.504 for glibc (about a tenth of
+the results are not the nearest float64, which the 1-ulp bound allows). Every operation
+is an IEEE ``+ - * /`` on float64, rounded to nearest, in an order the source fixes:
+numba compiles without fast-math, so LLVM neither reassociates nor contracts ``a * b + c``
+into a fused multiply-add (which would round once instead of twice); the bits are the
+same on any CPU whatever its vector width, and the loop over an array (:func:`exp_into`)
+vectorises: 3.2-3.8 ns a value against glibc's 7.6-15.5 ns, measured side by side here.
+Only two steps differ from fdlibm's C, neither in its error bound: k is rounded to nearest
+even by adding and subtracting 1.5 * 2^52 (fdlibm rounds half away from zero), so the loop
+has no branch, and 2^k is built from its exponent bits (or ``ldexp``, exact) instead of
+adding k to the exponent of the result. Outside [-708, 709], where the result overflows,
+underflows or is subnormal, the scalar path takes over: infinity above 709.78, zero below
+-745.13, and between -745.13 and -708 2^k exp(r) rounded once by ``ldexp``.
+
+:func:`log` is glibc's (``math.log``): it is called on the states' features alone (three
+values a state), never in a training loop, and glibc selects one FMA build of it on every
+CPU with AVX2 and FMA (``numerics.py``). :func:`sigmoid_into` is 1 / (1 + exp(-x)).
 """
 
 from __future__ import annotations
 
-import inspect
 import math
-import types
 
 import numba
 import numpy as np
-import torch
-import torch.optim.lbfgs as _torch_lbfgs
-from torch._functorch.utils import unwrap_dead_wrappers as _unwrap_dead_wrappers
-from torch import nn
+
+JIT = dict(cache=True, fastmath=False, error_model="numpy", nogil=True)
+"""The options of every network kernel: cached, exact IEEE arithmetic (no fast-math),
+numpy's division semantics (inf or nan, not an exception, so that a division does not stop
+a loop from vectorising)."""
+
+_INV_LN2 = 1.44269504088896338700e+00
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_P1 = 1.66666666666666019037e-01
+_P2 = -2.77777777770155933842e-03
+_P3 = 6.61375632143793436117e-05
+_P4 = -1.65339022054652515390e-06
+_P5 = 4.13813679705723846039e-08
+_SHIFT = 6755399441055744.0          # 1.5 * 2^52: x + SHIFT - SHIFT rounds x to an integer
+_SHIFT_BITS = 0x4338000000000000       # its bit pattern: bits(x + SHIFT) - this = round(x)
+_OVERFLOW = 7.09782712893383973096e+02  # above: exp overflows
+_UNDERFLOW = -7.45133219101941108420e+02  # below: exp underflows to zero
+VECTOR_RANGE = (-708.0, 709.0)
+"""Arguments whose 2^k is a normal number (|k| <= 1022): the vector loop's range."""
 
 
-def _numpy_unary(function, x: torch.Tensor) -> torch.Tensor:
-    with np.errstate(all="ignore"):           # torch is silent on log(0), exp(1000), ...
-        return torch.from_numpy(np.asarray(function(x.detach().numpy())))
+@numba.njit(inline='always', **JIT)
+def _exp_r(x, kf):
+    """exp(x - kf ln2) for the integer-valued kf (fdlibm's reduction and polynomial)."""
+    hi = x - kf * _LN2_HI
+    lo = kf * _LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
+    return 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
 
 
-@numba.njit(cache=True, fastmath=False)
-def _sigmoid_kernel(a: np.ndarray, out: np.ndarray) -> None:
-    for i in range(a.size):
-        out[i] = 1.0 / (1.0 + math.exp(-a[i]))
+@numba.njit(**JIT)
+def exp(x):
+    """e^x of a float64 (module docstring): within 1 ulp, the same bits on every CPU."""
+    if x != x:
+        return x
+    if x > _OVERFLOW:
+        return math.inf
+    if x < _UNDERFLOW:
+        return 0.0
+    kf = (x * _INV_LN2 + _SHIFT) - _SHIFT
+    return math.ldexp(_exp_r(x, kf), int(kf))
 
 
-@numba.njit(cache=True, fastmath=False)
-def _sigmoid_derivative_kernel(grad: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
-    for i in range(y.size):
-        out[i] = grad[i] * (1 - y[i]) * y[i]
+@numba.njit(**JIT)
+def exp_into(x, out, scratch, n):
+    """out[:n] = exp(x[:n]), vectorised; the bits of :func:`exp` element by element.
+    ``scratch``: a float64 array of at least n elements (it holds 2^k)."""
+    lo, hi = VECTOR_RANGE
+    bits = scratch.view(np.int64)
+    for j in range(n):
+        v = x[j]
+        v = v if v > lo else lo
+        v = v if v < hi else hi
+        t = v * _INV_LN2 + _SHIFT
+        out[j] = _exp_r(v, t - _SHIFT)
+        scratch[j] = t
+    for j in range(n):
+        bits[j] = (bits[j] - _SHIFT_BITS + 1023) << 52
+    for j in range(n):
+        out[j] = out[j] * scratch[j]
+    for j in range(n):
+        if not lo <= x[j] <= hi:        # overflow, subnormal, zero or nan: the scalar path
+            out[j] = exp(x[j])
 
 
-def _flat_map(kernel, *arrays: np.ndarray) -> np.ndarray:
-    """``kernel(*flat arrays, out)`` over arrays of one shape, as an array of that shape."""
-    flat = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in arrays]
-    out = np.empty_like(flat[0])
-    kernel(*flat, out)
-    return out.reshape(np.shape(arrays[0]))
+@numba.njit(inline='always', **JIT)
+def sigmoid_into(x, out, scratch, n):
+    """out[:n] = 1 / (1 + exp(-x[:n])), vectorised (``scratch`` as :func:`exp_into`'s; x
+    and out must be different arrays: the scalar fallback rereads x after out is written)."""
+    lo, hi = VECTOR_RANGE
+    bits = scratch.view(np.int64)
+    for j in range(n):
+        v = -x[j]
+        v = v if v > lo else lo
+        v = v if v < hi else hi
+        t = v * _INV_LN2 + _SHIFT
+        scratch[j] = t
+        out[j] = _exp_r(v, t - _SHIFT)
+    for j in range(n):
+        bits[j] = (bits[j] - _SHIFT_BITS + 1023) << 52
+    for j in range(n):
+        out[j] = 1.0 / (1.0 + out[j] * scratch[j])
+    for j in range(n):
+        if not -hi <= x[j] <= -lo:
+            out[j] = 1.0 / (1.0 + exp(-x[j]))
 
 
-def _sigmoid_numpy(a: np.ndarray) -> np.ndarray:
-    """1 / (1 + e^-a) in one pass for float64 (numba, no fast-math: its ``math.exp`` is
-    glibc's, so the bits of numpy's ``1.0 / (1.0 + np.exp(-a))``, without its three
-    temporaries: 1.0 ms against 1.65 ms on a (4800, 30) hidden layer, measured); other
-    dtypes by numpy's formula."""
-    if np.asarray(a).dtype != np.float64:
-        return 1.0 / (1.0 + np.exp(-a))
-    return _flat_map(_sigmoid_kernel, a)
+@numba.njit(**JIT)
+def sigmoid(x):
+    """1 / (1 + exp(-x)) of a float64, the bits of :func:`sigmoid_into`."""
+    return 1.0 / (1.0 + exp(-x))
 
 
-def _sigmoid_derivative(grad, y):
-    """d sigmoid: grad (1 - y) y, torch's formula; on float64 arrays in one numba pass
-    (the same bits: no fast-math, so no multiply-add is fused)."""
-    if isinstance(grad, np.ndarray) and grad.dtype == np.float64 and y.dtype == np.float64:
-        return _flat_map(_sigmoid_derivative_kernel, grad, y)
-    return grad * (1 - y) * y
+@numba.njit(**JIT)
+def log(x):
+    """Natural logarithm: glibc's (module docstring)."""
+    return math.log(x)
 
 
-class _Elementwise(torch.autograd.Function):
-    """An element-wise function computed by ``numpy_function``; its backward is
-    ``derivative(grad, saved)``, with ``saved`` the output (``saves_output``) or the input.
-    Subclasses set the three."""
-
-    numpy_function = None
-    saves_output = True
-
-    @staticmethod
-    def derivative(grad: torch.Tensor, saved: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
-
-    @classmethod
-    def forward(cls, x):
-        return _numpy_unary(cls.numpy_function, x)
-
-    @classmethod
-    def setup_context(cls, ctx, inputs, output):
-        ctx.save_for_backward(output if cls.saves_output else inputs[0])
-
-    @classmethod
-    def backward(cls, ctx, grad):
-        saved, = ctx.saved_tensors
-        if torch.is_grad_enabled() or torch._C._are_functorch_transforms_active():
-            return cls.derivative(grad, saved)      # double backward, jacrev: stay in torch
-        # The same formula on the arrays: + - * / are correctly rounded in numpy and torch
-        # alike, so the bits are torch's, at numpy's speed (torch's scalar build, pinned
-        # by ``numerics.py``, is a third of it on the design's hidden layers).
-        return torch.from_numpy(np.asarray(cls.derivative(grad.numpy(), saved.detach().numpy())))
-
-    @classmethod
-    def vmap(cls, info, in_dims, x):
-        return cls.apply(x), in_dims[0]
-
-    @classmethod
-    def apply(cls, x):
-        """torch's ``Function.apply`` without its per-call ``inspect.signature``.
-
-        torch binds the call's arguments to ``forward``'s signature on every call to
-        fill in defaults; ``forward`` has one argument and no default, and that binding
-        was 15% of an on-line run. Outside functorch transforms this is what torch then
-        does; inside them (``jacrev``, ``vmap``) torch's own ``apply`` runs.
-        """
-        if torch._C._are_functorch_transforms_active():
-            return super().apply(x)
-        return super(torch.autograd.Function, cls).apply(*_unwrap_dead_wrappers((x,)))
+@numba.njit(**JIT)
+def _exp_array(x, out):
+    scratch = np.empty(x.size)
+    exp_into(x.reshape(-1), out.reshape(-1), scratch, x.size)
 
 
-class _Exp(_Elementwise):
-    numpy_function = np.exp
-    derivative = staticmethod(lambda grad, y: grad * y)          # d e^x = e^x
+@numba.njit(**JIT)
+def _log_array(x, out):
+    flat, res = x.reshape(-1), out.reshape(-1)
+    for j in range(flat.size):
+        res[j] = math.log(flat[j])
 
 
-class _Log(_Elementwise):
-    numpy_function = np.log
-    saves_output = False
-    derivative = staticmethod(lambda grad, x: grad / x)          # d log x = 1 / x
+def exp_array(x) -> np.ndarray:
+    """exp of every element of a float64 array (any shape), by :func:`exp`."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    _exp_array(x, out)
+    return out
 
 
-class _Sqrt(_Elementwise):
-    numpy_function = np.sqrt
-    derivative = staticmethod(lambda grad, y: grad / (2 * y))    # d sqrt x = 1 / (2 sqrt x)
-
-
-class _Sigmoid(_Elementwise):
-    numpy_function = _sigmoid_numpy
-    derivative = staticmethod(_sigmoid_derivative)                 # d s = s (1 - s)
-
-
-def exp(x: torch.Tensor) -> torch.Tensor:
-    """e^x, element-wise, by glibc's exp (differentiable)."""
-    return _Exp.apply(x)
-
-
-def log(x: torch.Tensor) -> torch.Tensor:
-    """Natural logarithm, element-wise, by glibc's log (differentiable)."""
-    return _Log.apply(x)
-
-
-def sqrt(x: torch.Tensor) -> torch.Tensor:
-    """Square root, element-wise, correctly rounded (differentiable)."""
-    return _Sqrt.apply(x)
-
-
-def sigmoid(x: torch.Tensor) -> torch.Tensor:
-    """1 / (1 + e^-x), element-wise, with glibc's exp (differentiable)."""
-    return _Sigmoid.apply(x)
-
-
-class Sigmoid(nn.Module):
-    """``nn.Sigmoid`` by :func:`sigmoid` (no parameters: state dicts are unchanged)."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return sigmoid(x)
-
-
-# --- L-BFGS ------------------------------------------------------------------------------
-def _cubic_interpolate(x1, f1, g1, x2, f2, g2, bounds=None):
-    """torch's ``torch.optim.lbfgs._cubic_interpolate`` (torch 2.13), line for line, with
-    ``math.sqrt`` (correctly rounded) for ``d2_square.sqrt()``."""
-    if bounds is not None:
-        xmin_bound, xmax_bound = bounds
-    else:
-        xmin_bound, xmax_bound = (x1, x2) if x1 <= x2 else (x2, x1)
-    d1 = g1 + g2 - 3 * (f1 - f2) / (x1 - x2)
-    d2_square = d1**2 - g1 * g2
-    if d2_square >= 0:
-        d2 = math.sqrt(d2_square)
-        if x1 <= x2:
-            min_pos = x2 - (x2 - x1) * ((g2 + d2 - d1) / (g2 - g1 + 2 * d2))
-        else:
-            min_pos = x1 - (x1 - x2) * ((g1 + d2 - d1) / (g1 - g2 + 2 * d2))
-        return min(max(min_pos, xmin_bound), xmax_bound)
-    return (xmin_bound + xmax_bound) / 2.0
-
-
-def _rebound(function, **names):
-    """A copy of ``function`` whose global names ``names`` are replaced (torch unchanged)."""
-    copy = types.FunctionType(function.__code__, {**function.__globals__, **names},
-                              function.__name__, function.__defaults__, function.__closure__)
-    copy.__kwdefaults__ = function.__kwdefaults__
-    copy.__qualname__, copy.__doc__ = function.__qualname__, function.__doc__
-    return copy
-
-
-_strong_wolfe = _rebound(_torch_lbfgs._strong_wolfe, _cubic_interpolate=_cubic_interpolate)
-
-
-class LBFGS(torch.optim.LBFGS):
-    """torch's L-BFGS, whose strong-Wolfe line search takes a correctly rounded square
-    root in its cubic interpolation.
-
-    torch's ``_cubic_interpolate`` calls ``Tensor.sqrt`` on a 0-dim tensor, which is not
-    correctly rounded and not the same on every CPU: under an emulated Haswell the
-    design's first predictor fit left the native trajectory at its 43rd loss evaluation.
-    ``step`` is torch's own, its ``_strong_wolfe`` torch's own, each run with this
-    module's ``_cubic_interpolate`` in place of torch's (the functions' code objects are
-    reused with one global name rebound; torch's module is not modified). Everything else
-    is torch's: same algorithm, same iterations; only that square root's last bit moves.
-    """
-
-    step = torch.no_grad()(_rebound(inspect.unwrap(torch.optim.LBFGS.step),
-                                    _strong_wolfe=_strong_wolfe))
+def log_array(x) -> np.ndarray:
+    """log of every element of a float64 array (any shape), by :func:`log`."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    with np.errstate(all="ignore"):
+        _log_array(x, out)
+    return out

@@ -25,7 +25,7 @@ rule baseline:
     output:
         metrics=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/metrics.json",
         flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/flight_log.csv",
-        networks=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/networks.pt",
+        networks=f"{BASELINES_DIR}/seed{{seed}}/{{method}}/networks.npz",
     params:
         passes=lookup(dpath="baselines/passes", within=config),
         config_file=CONFIG_FILE,
@@ -61,7 +61,7 @@ use rule online as band_online with:
         metrics=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/metrics.json",
         verification=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/verification.csv",
         flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/flight_log.csv",
-        networks=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/networks.pt",
+        networks=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/networks.npz",
     params:
         overrides=lambda wildcards: band_overrides(wildcards.seed),
         values=lambda wildcards: band_sections(wildcards.seed),

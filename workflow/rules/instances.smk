@@ -69,11 +69,11 @@ def seed_root(seed):
 
 
 def seed_design(seed):
-    return f"{seed_root(seed)}/offline/design.pt"
+    return f"{seed_root(seed)}/offline/design.npz"
 
 
 def seed_q_networks(seed):
-    return f"{seed_root(seed)}/offline/q_networks.pt"
+    return f"{seed_root(seed)}/offline/q_networks.npz"
 
 
 def seed_run_dir(seed, case):

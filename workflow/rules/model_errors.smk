@@ -28,7 +28,7 @@ use rule online as model_error_online with:
         metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/metrics.json",
         verification=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/verification.csv",
         flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/flight_log.csv",
-        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/networks.pt",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/networks.npz",
     params:
         overrides=lambda w: family_overrides(w.seed, w.family, w.case),
         values=lambda w: family_sections("online", w.seed, w.family, w.case),
@@ -46,7 +46,7 @@ use rule model_error_online as model_error_band with:
         metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/metrics.json",
         verification=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/verification.csv",
         flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/flight_log.csv",
-        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/networks.pt",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/networks.npz",
     params:
         overrides=lambda w: family_overrides(w.seed, w.family, f"{w.case}_band"),
         values=lambda w: family_sections("online", w.seed, w.family, f"{w.case}_band"),
@@ -67,7 +67,7 @@ use rule baseline as model_error_baseline with:
     output:
         metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/metrics.json",
         flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/flight_log.csv",
-        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/networks.pt",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/networks.npz",
     params:
         overrides=lambda w: family_overrides(w.seed, w.family, w.method),
         values=lambda w: {name: family_config(w.seed, w.family, w.method)[name]

@@ -37,7 +37,7 @@ rule offline_design:
         code=code("design.offline"),
         validation=rules.plant_validation.output.metrics,
     output:
-        design="results/offline/design.pt",
+        design="results/offline/design.npz",
         metrics="results/offline/design_metrics.json",
     params:
         config_file=CONFIG_FILE,
@@ -62,7 +62,7 @@ rule q_init:
         code=code("design.qinit"),
         design=rules.offline_design.output.design,
     output:
-        q_networks="results/offline/q_networks.pt",
+        q_networks="results/offline/q_networks.npz",
         metrics="results/offline/qinit_metrics.json",
     params:
         config_file=CONFIG_FILE,

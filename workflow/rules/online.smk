@@ -20,7 +20,7 @@ rule online:
         metrics="results/online/{case}/metrics.json",
         verification="results/online/{case}/verification.csv",
         flight_log="results/online/{case}/flight_log.csv",
-        networks="results/online/{case}/networks.pt",
+        networks="results/online/{case}/networks.npz",
     params:
         config_file=CONFIG_FILE,
         overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)

@@ -20,7 +20,7 @@ use rule offline_design as seed_offline_design with:
     input:
         **inherited_input("offline_design"),
     output:
-        design=f"{SEEDS_DIR}/seed{{seed}}/offline/design.pt",
+        design=f"{SEEDS_DIR}/seed{{seed}}/offline/design.npz",
         metrics=f"{SEEDS_DIR}/seed{{seed}}/offline/design_metrics.json",
     params:
         overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
@@ -38,7 +38,7 @@ use rule q_init as seed_q_init with:
     input:
         **inherited_input("q_init", design=rules.seed_offline_design.output.design),
     output:
-        q_networks=f"{SEEDS_DIR}/seed{{seed}}/offline/q_networks.pt",
+        q_networks=f"{SEEDS_DIR}/seed{{seed}}/offline/q_networks.npz",
         metrics=f"{SEEDS_DIR}/seed{{seed}}/offline/qinit_metrics.json",
     params:
         overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
@@ -59,7 +59,7 @@ use rule online as seed_online with:
         metrics=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/metrics.json",
         verification=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/verification.csv",
         flight_log=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/flight_log.csv",
-        networks=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/networks.pt",
+        networks=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/networks.npz",
     params:
         overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
         values=lambda wildcards: instance_sections("online", wildcards.seed, MAIN_FACTOR),

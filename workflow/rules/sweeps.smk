@@ -53,7 +53,7 @@ use rule online as sweep_online with:
         metrics=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/metrics.json",
         verification=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/verification.csv",
         flight_log=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/flight_log.csv",
-        networks=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/networks.pt",
+        networks=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/networks.npz",
     params:
         overrides=lambda wildcards: instance_overrides(wildcards.seed, wildcards.factor),
         values=lambda wildcards: instance_sections("online", wildcards.seed, wildcards.factor),

@@ -32,16 +32,14 @@ the fit splits the difference (gap closed at 750 passes: 91% with none, 87% with
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ..design.closed_loop import policy_log_alpha, rollout
-from ..design.fitting import minimise
-from ..design.networks import SectionPredictor, ValueNetwork, state_features, tensor as t
-from ..design.offline import (Transitions, design_controller, exit_cost_torch,
-                       section_integral, section_transitions)
+from ..design.fitting import fit_network, minimise, mse_objective, rms
+from ..design.networks import SectionPredictor, ValueNetwork, state_features
+from ..design.offline import (Transitions, design_controller, exit_cost, exit_costs,
+                              section_integral, section_transitions)
 from ..online.common import Learner
 from ..physics.plant import Plant
-from ..portable import sqrt
 
 # --- data -------------------------------------------------------------------------------
 def observed(plant: Plant, episode) -> dict[int, Transitions]:
@@ -85,21 +83,22 @@ def refit_predictor(predictor: SectionPredictor, actual: Transitions,
     predictor's statistics stay fixed.
     Returns the RMS next-state-feature error on the actual transitions, standardised."""
     def problem(w, z, w_next, u):
-        w, z, w_next, u = t(w), t(z), t(w_next), t(u)
         inc = state_features(w_next) - state_features(w)
-        target = torch.cat([predictor.increment(inc), predictor.utility(u[:, None])], 1)
+        target = np.concatenate([predictor.increment(inc), predictor.utility(u[:, None])], 1)
         return predictor.inputs(w, z), target
 
     xa, ya = problem(*actual)
     if nominal is None:
-        loss = lambda: ((predictor.net(xa) - ya) ** 2).mean()  # noqa: E731
+        fit_network(predictor, xa, ya, iterations)
     else:
-        xn, yn = problem(*nominal)
-        loss = lambda: ((1 - nominal_weight) * ((predictor.net(xa) - ya) ** 2).mean()  # noqa: E731
-                        + nominal_weight * ((predictor.net(xn) - yn) ** 2).mean())
-    minimise(loss, predictor.net.parameters(), iterations)
-    with torch.no_grad():
-        return float(sqrt(((predictor.net(xa) - ya)[:, :4] ** 2).mean()))
+        on_actual, on_nominal = mse_objective(predictor, xa, ya), mse_objective(predictor, *problem(*nominal))
+
+        def loss(theta):
+            (la, ga), (ln, gn) = on_actual(theta), on_nominal(theta)
+            return ((1 - nominal_weight) * la + nominal_weight * ln,
+                    (1 - nominal_weight) * ga + nominal_weight * gn)
+        predictor.theta = minimise(loss, predictor.theta, iterations)
+    return float(rms((predictor.net(xa) - ya)[:, :4]))
 
 
 def predicted_states(predictors, controllers, inlet: np.ndarray, sigma: float,
@@ -107,31 +106,27 @@ def predicted_states(predictors, controllers, inlet: np.ndarray, sigma: float,
     """States at sensors 1..4 of inlets flown through the predictors, the controllers'
     alpha perturbed by exp(sigma N(0, 1))."""
     states = [inlet]
-    with torch.no_grad():
-        for predictor, controller in zip(predictors[:-1], controllers[:-1]):
-            w = t(states[-1])
-            z = controller.log_alpha(w)
-            z = z + sigma * t(rng.standard_normal(tuple(z.shape)))
-            states.append(predictor(w, z)[0].numpy())
+    for predictor, controller in zip(predictors[:-1], controllers[:-1]):
+        w = states[-1]
+        z = controller.log_alpha(w)
+        z = z + sigma * rng.standard_normal(z.shape)
+        states.append(predictor(w, z)[0])
     return states
 
 
 def predicted_cost_to_go(config, predictors, controllers, w: np.ndarray, start: int
                          ) -> np.ndarray:
     """Cost from sensor ``start`` of the controllers flown through the predictors."""
-    with torch.no_grad():
-        w, total = t(w), torch.zeros(len(w), dtype=torch.float64)
-        for predictor, controller in zip(predictors[start:], controllers[start:]):
-            w, u = predictor(w, controller.log_alpha(w))
-            total = total + u
-        return (total + exit_cost_torch(config, w)).numpy()
+    total = np.zeros(len(w))
+    for predictor, controller in zip(predictors[start:], controllers[start:]):
+        w, u = predictor(w, controller.log_alpha(w))
+        total = total + u
+    return total + exit_cost(config, w)
 
 
 def refit_value(value: ValueNetwork, w: np.ndarray, cost: np.ndarray, iterations: int) -> None:
     """Warm-started fit of V*(i) to costs-to-go; its statistics stay fixed."""
-    x, target = value.inputs(t(w)), value.target(t(cost)[:, None])[:, 0]
-    minimise(lambda: ((value.net(x)[:, 0] - target) ** 2).mean(), value.net.parameters(),
-             iterations)
+    fit_network(value, value.inputs(w), value.target(cost[:, None]), iterations)
 
 
 def redesign(learner: Learner, predictors, values, actual, nominal, rng) -> list[dict]:
@@ -145,11 +140,10 @@ def redesign(learner: Learner, predictors, values, actual, nominal, rng) -> list
     inlet = learner.plant.inlet(*config.envelope.sample(rng, s.states))
     states = predicted_states(predictors, controllers, inlet, config.offline.perturbation, rng)
     for i in reversed(range(learner.sections)):
-        value_next = values[i + 1] if i + 1 < learner.sections else (
-            lambda w: exit_cost_torch(config, w))
+        value_next = values[i + 1] if i + 1 < learner.sections else None
         centre = policy_log_alpha(controllers[i], states[i])
         design_controller(controllers[i], predictors[i], value_next, states[i], centre,
-                          s.trust_radius, s.design_iterations)
+                          s.trust_radius, s.design_iterations, exit_costs(config))
         if i > 0:
             cost = predicted_cost_to_go(config, predictors, controllers, states[i], i)
             refit_value(values[i], states[i], cost, s.fit_iterations)
@@ -170,8 +164,7 @@ def learn(learner: Learner, values: list[ValueNetwork], predictors: list[Section
     actual: dict[int, list[Transitions]] = {i: [] for i in range(learner.sections)}
     period = learner.steps // s.periods
     for _ in range(s.periods):
-        for _ in range(period):
-            episode, _ = learner.time_step()
+        for episode, _ in learner.flight(period):
             for i, sample in observed(learner.plant, episode).items():
                 actual[i].append(sample)
         learner.record_improvement(redesign(learner, predictors, values, actual, nominal, rng))

@@ -81,7 +81,7 @@ def design_check(config, design: Path) -> dict:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"),
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.npz"),
                         help="the seed's off-line design (the gap's start only)")
     parser.add_argument("--optimum-dir", type=Path, required=True,
                         help="where the optimum stage wrote optimum.json and "

@@ -36,25 +36,21 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-import torch
 
 from ..config import Spsa
 from ..online.common import Learner
-from ..online.levenberg_marquardt import flat_parameters, set_flat_parameters
-
-
-def controller_nets(learner: Learner) -> torch.nn.ModuleList:
-    """The four controllers' trainable layers as one module (the same objects)."""
-    return torch.nn.ModuleList([c.net for c in learner.controllers])
 
 
 def weights(learner: Learner) -> np.ndarray:
-    """All controllers' trainable weights, one vector (numpy float64)."""
-    return flat_parameters(controller_nets(learner)).numpy()
+    """All controllers' trainable weights, one vector (a copy), controller 1's first."""
+    return np.concatenate([c.theta for c in learner.controllers])
 
 
 def set_weights(learner: Learner, theta: np.ndarray) -> None:
-    set_flat_parameters(controller_nets(learner), torch.as_tensor(theta))
+    """Give each controller its part of ``theta`` (:func:`weights`' layout)."""
+    sizes = np.cumsum([c.theta.size for c in learner.controllers])[:-1]
+    for c, part in zip(learner.controllers, np.split(np.asarray(theta, float), sizes)):
+        c.theta = part.copy()
 
 
 def pass_cost(learner: Learner, theta: np.ndarray, flown: np.ndarray) -> float:

@@ -4,18 +4,15 @@ Outputs (:data:`OUTPUTS`, under ``--out-dir``, default ``results/baselines/seed<
 or each by ``--output NAME=PATH``): ``flight_log.csv``,
 ``metrics.json`` (as an on-line case's: before, after, the learning curve of the
 verification every 30 passes, the optimum and the gap closed) and the final controllers
-``networks.pt`` (not committed).
+``networks.npz`` (not committed).
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import math
 import time
 from pathlib import Path
-
-import torch
 
 from .. import outputs
 from ..config import PLANT_SECTIONS, load_config
@@ -40,7 +37,7 @@ FLIGHT_OF = "simultaneous"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("method", choices=list(METHODS), help="which baseline")
-    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.npz"))
     parser.add_argument("--optimum-dir", type=Path, required=True,
                         help="where the optimum stage wrote optimum.json and "
                              "optimum_currents.csv (for the gap to optimal)")
@@ -51,9 +48,8 @@ def run(args) -> int:
     config = load_config(args.config, args.overrides)
     if config.baselines is None:
         raise ValueError(f"{args.config or 'the config'} has no 'baselines' section")
-    torch.set_num_threads(1)
     controllers, values, predictors = load_design(config, args.design)
-    learner = Learner(config, args.method, copy.deepcopy(controllers), [], math.inf,
+    learner = Learner(config, args.method, controllers, [], math.inf,
                       case_rng(config, FLIGHT_OF), config.baselines.passes).start()
     check_optimum_plant(learner.plant, args.optimum_dir)
     if args.method == "model_based":

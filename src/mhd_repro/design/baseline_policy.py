@@ -10,17 +10,16 @@ flight condition is scanned on a coarse grid over the envelope and interpolated
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import RegularGridInterpolator
 
 from ..config import Envelope, Offline
-from .networks import gaussian_basis
+from .networks import basis_currents, gaussian_basis
 from ..physics.plant import Plant
 from ..progress import log
 
 
 def uniform_log_alpha(groups: int = 25) -> np.ndarray:
     """(N,) log alpha whose Gaussian-basis profile best fits a uniform unit current."""
-    basis = gaussian_basis(groups).numpy()
+    basis = gaussian_basis(groups)
     alpha, *_ = np.linalg.lstsq(basis, np.ones(groups), rcond=None)
     return np.log(np.clip(alpha, 1e-3, None))
 
@@ -37,6 +36,8 @@ def interpolated_uniform_current(plant: Plant, altitude_km: np.ndarray, mach: np
     (altitude, Mach, log j): the best uniform current is smooth in the flight condition,
     and scanning every sampled condition took a quarter of the design's time.
     """
+    from scipy.interpolate import RegularGridInterpolator   # here: 0.7 s the other stages skip
+
     nodes = (np.linspace(*envelope.altitude_km, int(grid[0])),
              np.linspace(*envelope.mach, int(grid[1])))
     alt, mch = (a.ravel() for a in np.meshgrid(*nodes, indexing="ij"))
@@ -76,13 +77,12 @@ def fixed_policy_states(plant: Plant, inlet: np.ndarray, log_alpha: np.ndarray
                         ) -> np.ndarray:
     """States (n, sensors, 4) of passes flown from inlet states (n, 4) with given log alpha
     (n, sections, N), open loop; NaN past a choke."""
-    basis = gaussian_basis(plant.config.groups_per_section).numpy()
+    basis = gaussian_basis(plant.config.groups_per_section)
     sections = log_alpha.shape[1]
     states = np.full((len(inlet), sections + 1, 4), np.nan)
     states[:, 0] = inlet
     for i in range(sections):
         rows = np.flatnonzero(np.all(np.isfinite(states[:, i]), axis=1))
-        currents = np.minimum(np.exp(log_alpha[rows, i]) @ basis.T,
-                              plant.config.limits.current_max)
+        currents = basis_currents(log_alpha[rows, i], basis, plant.config.limits.current_max)
         states[rows, i + 1] = plant.section(states[rows, i], currents, i)[0]
     return states

@@ -18,7 +18,7 @@ The first sweep has no designed controllers yet: it flies the baseline policy (t
 uniform current for each flight condition, ``baseline_policy``), fits each controller to it,
 spreads its first predictor samples wide and fits the controllers' and predictors'
 standardisation statistics; later sweeps fly and start from the designed controllers
-(``SweepStart``, the one place the two differ). Outputs: the networks (``design.pt``) and
+(``SweepStart``, the one place the two differ). Outputs: the networks (``design.npz``) and
 ``design_metrics.json`` with the design's exit Mach and cost at the 9 points of Eq. 20 on
 the nominal model and on the actual plant (the paper's "before").
 """
@@ -29,19 +29,18 @@ import argparse
 import json
 import time
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from .baseline_policy import baseline_log_alpha, fixed_policy_states
 from .closed_loop import exit_mach, policy_log_alpha, rollout, section_currents
 from ..config import PLANT_SECTIONS, Config, Offline, load_config
 from .fitting import fit_controller, fit_predictor, fit_value, minimise
-from .networks import Controller, SectionPredictor, ValueNetwork, tensor as t
-from ..physics.plant import Plant, exit_mach_cost, mach_number
-from ..portable import sqrt
+from . import networks
+from .networks import Controller, SectionPredictor, ValueNetwork
+from .objectives import design_problem
+from ..physics.plant import Plant, mach_number
 from ..progress import log
 from .. import outputs
 
@@ -49,16 +48,22 @@ CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "offline", "verification
 """The config sections this stage reads; its rule tracks exactly these as params."""
 
 
-TRUST_WEIGHT = 100.0
-"""Weight of the trust-region penalty, per (log alpha)^2 outside the region."""
+NET_STREAM = 3
+"""The second key of the design's stream for network weights and held-out splits,
+``default_rng([seed, NET_STREAM])`` (the states and perturbations draw from
+``default_rng(seed)``)."""
 
 
 # --- pieces -----------------------------------------------------------------------------
-def exit_cost_torch(config: Config, w: torch.Tensor) -> torch.Tensor:
-    """V*(5): the exit cost p1 (M(w) - M_e)^2 of states (batch, 4), differentiable (torch;
-    Mach number as ``plant.mach_number``, exit term ``plant.exit_mach_cost``)."""
-    mach = w[:, 1] / sqrt(config.gas.gamma * w[:, 2] / w[:, 0])
-    return exit_mach_cost(mach, config.cost)
+def exit_costs(config: Config) -> tuple[float, float, float]:
+    """V*(5)'s constants, the exit cost p1 (M(w) - M_e)^2: (gamma, p1, M_e)."""
+    return config.gas.gamma, config.cost.p1, config.cost.exit_mach_target
+
+
+def exit_cost(config: Config, w: np.ndarray) -> np.ndarray:
+    """V*(5) of states (batch, 4): p1 (M(w) - M_e)^2 (``plant.exit_mach_cost``)."""
+    mach = mach_number(w, config.gas.gamma)
+    return config.cost.p1 * np.square(mach - config.cost.exit_mach_target)
 
 
 def section_integral(plant: Plant, index: int, w_next: np.ndarray, utility: np.ndarray
@@ -85,31 +90,22 @@ def section_transitions(plant: Plant, index: int, controller: Controller, w: np.
 
 
 # --- the design -------------------------------------------------------------------------
-def design_controller(controller: Controller, predictor: SectionPredictor, value_next, w,
-                      centre, radius: float, iterations: int) -> float:
-    """Minimise the predicted U_i + V*(i+1)(w_{i+1}) over controller i's weights.
+def design_controller(controller: Controller, predictor: SectionPredictor,
+                      value_next: ValueNetwork | None, w, centre, radius: float,
+                      iterations: int, exit_constants: tuple[float, float, float]) -> float:
+    """Minimise the predicted U_i + V*(i+1)(w_{i+1}) over controller i's weights
+    (``objectives.design_objective``; ``value_next`` None: the exit cost, with
+    ``exit_constants`` (gamma, p1, M_e), ``exit_costs``).
 
     A trust region keeps log alpha within ``radius`` of the centre the predictor's data
     were drawn around: left free, L-BFGS walked to log alpha of +-200, where the
     predictor promised costs the plant does not have. Each design round recentres it.
     Returns the predicted objective (without the trust-region term).
     """
-    w, centre = t(w), t(centre)
-    x = controller.inputs(w)
-
-    def predicted():
-        z = controller.net(x)
-        w_next, u = predictor(w, z)
-        return (u + value_next(w_next)).mean(), z
-
-    def objective():
-        value, z = predicted()
-        outside = torch.relu((z - centre).abs() - radius)
-        return value + TRUST_WEIGHT * outside.pow(2).sum(1).mean()
-
-    minimise(objective, controller.net.parameters(), iterations)
-    with torch.no_grad():
-        return float(predicted()[0])
+    objective, predicted = design_problem(controller, predictor, value_next, w, centre,
+                                          radius, exit_constants)
+    controller.theta = minimise(objective, controller.theta, iterations)
+    return float(predicted(controller.theta))
 
 
 @dataclass
@@ -173,7 +169,7 @@ def sweep_start(sweep: int, baseline: np.ndarray, settings: Offline) -> SweepSta
 def design_rounds(plant: Plant, i: int, w: np.ndarray, controller: Controller,
                   predictor: SectionPredictor, value_next, centre: np.ndarray,
                   start: SweepStart, settings: Offline, rng: np.random.Generator,
-                  gen: torch.Generator) -> tuple[dict, float]:
+                  net_rng: np.random.Generator) -> tuple[dict, float]:
     """``design_rounds`` rounds of: sample log alpha around the centre, fly section i on
     the nominal plant, refit predictor i on all samples so far, design controller i
     against it, recentre on the new design. The first round starts from ``centre`` with
@@ -184,11 +180,11 @@ def design_rounds(plant: Plant, i: int, w: np.ndarray, controller: Controller,
         z = centre + spread * rng.standard_normal(centre.shape)
         new = section_transitions(plant, i, controller, w, z)
         data = new if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, new))
-        fit = fit_predictor(predictor, *data, settings, gen,
+        fit = fit_predictor(predictor, *data, settings, net_rng,
                             refit_statistics=(start.refit_statistics and rnd == 0),
                             gamma=plant.gamma)
-        predicted = design_controller(controller, predictor, value_next, w,
-                                      centre, spread, settings.design_iterations)
+        predicted = design_controller(controller, predictor, value_next, w, centre, spread,
+                                      settings.design_iterations, exit_costs(plant.config))
         centre, spread = policy_log_alpha(controller, w), settings.perturbation
     return fit, predicted
 
@@ -200,14 +196,14 @@ def judge_on_plant(plant: Plant, i: int, w: np.ndarray, controller: Controller, 
     z = policy_log_alpha(controller, w)
     w_next, u, choked, _ = plant.section(w, section_currents(controller, z), i)
     ok = ~choked
-    with torch.no_grad():
-        v_next = value_next(t(w_next[ok])).numpy()
+    v_next = (exit_cost(plant.config, w_next[ok]) if value_next is None
+              else value_next(w_next[ok]))
     return float(np.mean(section_integral(plant, i, w_next[ok], u[ok]) + v_next)), choked
 
 
 def design_sensor(plant: Plant, i: int, states: np.ndarray, start: SweepStart,
                   design: Design, settings: Offline, rng: np.random.Generator,
-                  gen: torch.Generator) -> dict:
+                  net_rng: np.random.Generator) -> dict:
     """Sensor i + 1's step of a sweep, from the sweep's states (n, sensors, 4) that reach
     it: design controller i against V*(i+2) (the exit cost past the last section), judge
     it on the nominal plant, fit V*(i+1) to the costs-to-go the controllers i.. achieve.
@@ -216,13 +212,13 @@ def design_sensor(plant: Plant, i: int, states: np.ndarray, start: SweepStart,
     w = states[rows, i]
     controller, value = design.controllers[i], design.values[i]
     last = i + 1 == len(design.values)
-    value_next = partial(exit_cost_torch, plant.config) if last else design.values[i + 1]
+    value_next = None if last else design.values[i + 1]
     centre = start.centre(controller, i, rows, w, settings)
     fit, predicted = design_rounds(plant, i, w, controller, design.predictors[i], value_next,
-                                   centre, start, settings, rng, gen)
+                                   centre, start, settings, rng, net_rng)
     actual, choked = judge_on_plant(plant, i, w, controller, value_next)
     cost_to_go = rollout(plant, design.controllers, w, i).cost
-    value_rms = fit_value(value, w, cost_to_go, settings, gen)
+    value_rms = fit_value(value, w, cost_to_go, settings, net_rng)
     return {"sensor": i + 1, "predictor": fit, "predicted_objective": predicted,
             "plant_objective": actual, "choked_fraction": float(choked.mean()),
             "value_held_out_rms": value_rms, "states": int(len(rows))}
@@ -242,7 +238,7 @@ def run_design(config: Config) -> Design:
     """
     settings = config.offline
     rng = np.random.default_rng(config.seed)
-    gen = torch.Generator().manual_seed(config.seed)
+    net_rng = np.random.default_rng([config.seed, NET_STREAM])
     plant = Plant(config, "nominal")
     sections = config.channel.sensors - 1
     per = config.groups_per_section
@@ -252,10 +248,11 @@ def run_design(config: Config) -> Design:
     inlet = plant.inlet(altitude, mach)
     baseline = baseline_log_alpha(plant, altitude, mach, settings, config.envelope)
 
-    # built in this order: their initial weights are the generator's first draws
-    controllers = [Controller(gen, groups=per, current_max=cmax) for _ in range(sections)]
-    predictors = [SectionPredictor(gen) for _ in range(sections)]
-    values = [ValueNetwork(gen) for _ in range(sections)]
+    # built in this order: their initial weights are the network stream's first draws
+    controllers = [Controller.new(net_rng, groups=per, current_max=cmax)
+                   for _ in range(sections)]
+    predictors = [SectionPredictor.new(net_rng) for _ in range(sections)]
+    values = [ValueNetwork.new(net_rng) for _ in range(sections)]
     design = Design(controllers, values, predictors, {"sweeps": []})
 
     for sweep in range(settings.design_sweeps):
@@ -265,7 +262,7 @@ def run_design(config: Config) -> Design:
         sweep_metrics = []
         for i in reversed(range(sections)):
             t0 = time.time()
-            entry = design_sensor(plant, i, states, start, design, settings, rng, gen)
+            entry = design_sensor(plant, i, states, start, design, settings, rng, net_rng)
             sweep_metrics.append(entry)
             log(f"offline: sweep {sweep + 1} sensor {i + 1}: predicted "
                 f"{entry['predicted_objective']:.3f}, plant {entry['plant_objective']:.3f}, "
@@ -290,31 +287,20 @@ def evaluate(config: Config, controllers: list[Controller]) -> dict:
 
 # --- saving -----------------------------------------------------------------------------
 def save_design(design: Design, path: Path) -> None:
-    torch.save({"controllers": [c.state_dict() for c in design.controllers],
-                "values": [v.state_dict() for v in design.values],
-                "predictors": [p.state_dict() for p in design.predictors]}, path)
+    networks.save(path, controllers=design.controllers, values=design.values,
+                  predictors=design.predictors)
 
 
 def load_design(config: Config, path: Path):
-    """(controllers, values, predictors) from ``design.pt``."""
-    state = torch.load(path, weights_only=True)
-    gen = torch.Generator().manual_seed(0)
+    """(controllers, values, predictors) from ``design.npz``."""
     per, cmax = config.groups_per_section, config.limits.current_max
-    nets = {"controllers": lambda: Controller(gen, groups=per, current_max=cmax),
-            "values": lambda: ValueNetwork(gen), "predictors": lambda: SectionPredictor(gen)}
-    out = []
-    for key, make in nets.items():
-        mods = []
-        for sd in state[key]:
-            m = make()
-            m.load_state_dict(sd)
-            mods.append(m)
-        out.append(mods)
-    return tuple(out)
+    nets = networks.load(path, controllers=lambda a: Controller.from_arrays(a, per, cmax),
+                         values=ValueNetwork.from_arrays, predictors=SectionPredictor.from_arrays)
+    return nets["controllers"], nets["values"], nets["predictors"]
 
 
 # --- CLI --------------------------------------------------------------------------------
-OUTPUTS = {"design": "design.pt", "metrics": "design_metrics.json"}
+OUTPUTS = {"design": "design.npz", "metrics": "design_metrics.json"}
 """The stage's outputs: name -> file name under --out-dir."""
 
 
@@ -324,7 +310,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     config = load_config(args.config, args.overrides)
-    torch.set_num_threads(1)
     t0 = time.time()
     design = run_design(config)
     paths = outputs.paths(args, OUTPUTS)

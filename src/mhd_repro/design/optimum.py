@@ -42,6 +42,7 @@ from ..config import PLANT_SECTIONS, Config, load_config
 from ..physics.gradient import CostGradientKernel
 from ..physics.plant import Plant
 from ..physics.reference import reference_pass
+from .optimum_io import Optimum, load_optimum  # noqa: F401  (the stage's outputs, as read)
 from ..progress import log
 from .. import outputs
 
@@ -334,39 +335,6 @@ def _nominal_on_actual(actual: Plant, inlets: np.ndarray, points: np.ndarray,
             "mean_reference_cost": float(np.mean([e["reference"]["cost"] for e in entries])),
             "max_reference_exit_mach_error": max(e["reference"]["exit_mach_error"]
                                                  for e in entries)}
-
-
-@dataclass(frozen=True)
-class Optimum:
-    """The saved reference, as later stages read it."""
-
-    metrics: dict
-    """optimum.json."""
-    currents: pd.DataFrame
-    """optimum_currents.csv: plant, altitude_km, mach, group, current (A/m^2)."""
-
-    def profile(self, kind: str, altitude_km: float, mach: float) -> np.ndarray:
-        """(groups,) optimal j_b, A/m^2, of one plant at one verification point."""
-        t = self.currents
-        rows = t[(t.plant == kind) & np.isclose(t.altitude_km, altitude_km)
-                 & np.isclose(t.mach, mach)].sort_values("group")
-        if rows.empty:
-            raise KeyError(f"no optimum for {kind} at {altitude_km} km, M {mach}")
-        return rows.current.to_numpy()
-
-    def point(self, kind: str, altitude_km: float, mach: float) -> dict:
-        """The metrics entry of one plant at one verification point."""
-        for e in self.metrics["plants"][kind]["points"]:
-            if np.isclose(e["altitude_km"], altitude_km) and np.isclose(e["mach"], mach):
-                return e
-        raise KeyError(f"no optimum for {kind} at {altitude_km} km, M {mach}")
-
-
-def load_optimum(out_dir: str | Path) -> Optimum:
-    """Read ``optimum.json`` and ``optimum_currents.csv`` written by ``run``."""
-    out_dir = Path(out_dir)
-    return Optimum(json.loads((out_dir / "optimum.json").read_text()),
-                   pd.read_csv(out_dir / "optimum_currents.csv"))
 
 
 def report_point_profiles(config: Config, optimum: Optimum) -> dict:

@@ -16,16 +16,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from .closed_loop import explore, policy_log_alpha, rollout, section_currents
 from ..config import Config, load_config
-from .fitting import minimise, split
-from .networks import QNetwork, state_features, tensor as t
+from .fitting import fit_network, rms, split
+from . import networks
+from .networks import QNetwork, state_features
 from ..progress import log
 from .offline import load_design
 from ..physics.plant import Plant
-from ..portable import sqrt
 from .. import outputs
 
 CONFIG_SECTIONS = ("channel", "gas", "plasma", "limits", "cost", "integrator", "seed",
@@ -43,35 +42,31 @@ def q_samples(config: Config, controllers, values, rng: np.random.Generator, ind
     eps = config.exploration
     altitude, mach = config.envelope.sample(rng, n)
     offsets = perturbation * rng.standard_normal((n, sections, controllers[0].basis.shape[1]))
-    w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets).states[:, index]
+    w = rollout(plant, controllers, plant.inlet(altitude, mach), 0, offsets,
+                stop=index).states[:, index]     # upstream of sensor ``index`` only
     w = w[np.all(np.isfinite(w), axis=1)]
     z = policy_log_alpha(controllers[index], w)
     z = z + explore(rng, eps, z.shape)
     w_next, utility, choked, _ = plant.section(w, section_currents(controllers[index], z), index)
     q = utility.copy()
     if index + 1 < sections:
-        with torch.no_grad():
-            v_next = values[index + 1](t(np.where(choked[:, None], w, w_next))).numpy()
+        v_next = values[index + 1](np.where(choked[:, None], w, w_next))
         q += np.where(choked, 0.0, v_next)
     return w, z, q
 
 
 def fit_q_network(q_net: QNetwork, w, z, q, iterations: int, held_out: float,
-                  generator: torch.Generator) -> dict:
+                  rng: np.random.Generator) -> dict:
     """Fit Q network i on samples of Eq. 7; returns held-out errors in cost units."""
-    w, z, q = t(w), t(z), t(q)
     q_net.features.fit(state_features(w))
     q_net.controls.fit(z)
     q_net.target.fit(q[:, None])
-    target = q_net.target(q[:, None])[:, 0]
-    train, held = split(len(w), held_out, generator)
-    x, target_train = q_net.inputs(w[train], z[train]), target[train]
-    minimise(lambda: ((q_net.net(x)[:, 0] - target_train) ** 2).mean(),
-             q_net.net.parameters(), iterations)
-    with torch.no_grad():
-        err = q_net(w[held], z[held]) - q[held]
-    return {"held_out_rms": float(sqrt(err.pow(2).mean())),
-            "target_std": float(q.std()), "samples": int(len(w))}
+    target = q_net.target(q[:, None])
+    train, held = split(len(w), held_out, rng)
+    fit_network(q_net, q_net.inputs(w[train], z[train]), target[train], iterations)
+    err = q_net(w[held], z[held]) - q[held]
+    return {"held_out_rms": float(rms(err)), "target_std": float(np.std(q, ddof=1)),
+            "samples": int(len(w))}
 
 
 def initialise_q_networks(config: Config, design_path: Path):
@@ -79,12 +74,12 @@ def initialise_q_networks(config: Config, design_path: Path):
     controllers, values, _ = load_design(config, design_path)
     settings = config.offline
     rng = np.random.default_rng([config.seed, 7])
-    gen = torch.Generator().manual_seed(config.seed + 7)
+    net_rng = np.random.default_rng([config.seed, 8])
     q_networks, metrics = [], []
     for i in range(len(controllers)):
         w, z, q = q_samples(config, controllers, values, rng, i, settings.q_samples_per_sensor)
-        q_net = QNetwork(gen)
-        fit = fit_q_network(q_net, w, z, q, settings.fit_iterations, settings.held_out, gen)
+        q_net = QNetwork.new(net_rng)
+        fit = fit_q_network(q_net, w, z, q, settings.fit_iterations, settings.held_out, net_rng)
         fit["sensor"] = i + 1
         log(f"qinit: sensor {i + 1}: Q held-out rms {fit['held_out_rms']:.4f} "
             f"(target std {fit['target_std']:.3f}, {fit['samples']} samples)")
@@ -94,31 +89,24 @@ def initialise_q_networks(config: Config, design_path: Path):
 
 
 def save_q_networks(q_networks, path: Path) -> None:
-    torch.save([q.state_dict() for q in q_networks], path)
+    networks.save(path, q_networks=q_networks)
 
 
 def load_q_networks(path: Path) -> list[QNetwork]:
-    gen = torch.Generator().manual_seed(0)
-    out = []
-    for sd in torch.load(path, weights_only=True):
-        q = QNetwork(gen)
-        q.load_state_dict(sd)
-        out.append(q)
-    return out
+    return networks.load(path, q_networks=QNetwork.from_arrays)["q_networks"]
 
 
-OUTPUTS = {"q_networks": "q_networks.pt", "metrics": "qinit_metrics.json"}
+OUTPUTS = {"q_networks": "q_networks.npz", "metrics": "qinit_metrics.json"}
 """The stage's outputs: name -> file name under --out-dir."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.npz"))
     outputs.add_arguments(parser, OUTPUTS, "results/offline")
 
 
 def run(args) -> int:
     config = load_config(args.config, args.overrides)
-    torch.set_num_threads(1)
     t0 = time.time()
     q_networks, metrics = initialise_q_networks(config, args.design)
     paths = outputs.paths(args, OUTPUTS)

@@ -31,11 +31,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from ..config import Config
 from ..design.closed_loop import Rollout, policy_log_alpha
-from ..design.networks import tensor as t
 from .common import Learner, Sample, monte_carlo_samples, period_states
 
 
@@ -79,8 +77,7 @@ def bootstrapped_targets(learner: Learner, sensor: int, stored: list[Transition]
     if flown:
         w_next = np.stack([stored[k].next_state for k in flown])
         z_next = policy_log_alpha(learner.controllers[downstream], w_next)
-        with torch.no_grad():
-            q_next[flown] = learner.q_networks[downstream](t(w_next), t(z_next)).numpy()
+        q_next[flown] = learner.q_networks[downstream](w_next, z_next)
     return [Sample(tr.state, tr.log_alpha, float(tr.utility + q))
             for tr, q in zip(stored, q_next)]
 
@@ -136,8 +133,7 @@ def learn(learner: Learner) -> None:
         for length in periods:
             period = Period(sensor, bootstrapped_targets(learner, sensor, stored[sensor]),
                             history, {i: [] for i in range(sensor, learner.sections)})
-            for _ in range(length):
-                episode, _ = learner.time_step(explore=sensor)                # Eqs. 8-9
+            for episode, _ in learner.flight(length, explore=sensor):        # Eqs. 8-9
                 evaluate_pass(learner, period, episode)                       # Eq. 10
                 if sensor > 0:
                     stored[sensor - 1].append(transition(episode, sensor - 1))   # Eq. 16

@@ -24,26 +24,25 @@ far as the reach (README, "The new improvement step").
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
-import torch
 
 from ..design.closed_loop import Rollout, rollout
 from ..design.closed_loop import exit_mach as rollout_exit_mach
 from ..config import Config
 from .flight import Trajectory, exploration_offset, trajectory
-from .levenberg_marquardt import (Damping, flat_parameters, functional, jacobian, lm_fit,
-                                   lm_step, set_flat_parameters)
-from ..design.networks import Controller, QNetwork, tensor as t
+from .improvement import MeanQ, change
+from . import levenberg_marquardt as lm
+from .levenberg_marquardt import Damping
+from ..design.networks import Controller, QNetwork
 from ..design.offline import load_design
 from ..physics.model_error import ModelError
 from ..physics.plant import Plant
-from ..portable import sqrt
 from ..progress import Progress, log
 from ..design.qinit import load_q_networks
 
@@ -69,6 +68,25 @@ def monte_carlo_samples(episode: Rollout, explored: int) -> dict[int, Sample]:
     ctg = episode.cost_to_go[0]
     return {i: Sample(episode.readings[0, i], episode.log_alpha[0, i], float(ctg[i]))
             for i in range(explored, episode.utility.shape[1]) if np.isfinite(ctg[i])}
+
+
+class SampleRows:
+    """A Q network's samples as standardised rows: ``x`` (n, inputs), ``y`` (n,), and
+    ``index``, id(sample) -> its row (the samples are kept, so that no id is reused)."""
+
+    def __init__(self):
+        self.index: dict[int, int] = {}
+        self.samples: list[Sample] = []
+        self.x = np.empty((0, 0))
+        self.y = np.empty(0)
+
+    def add(self, samples: list[Sample], x: np.ndarray, y: np.ndarray) -> None:
+        start = len(self.samples)
+        self.samples.extend(samples)
+        for k, s in enumerate(samples):
+            self.index[id(s)] = start + k
+        self.x = x if start == 0 else np.concatenate([self.x, x])
+        self.y = y if start == 0 else np.concatenate([self.y, y])
 
 
 @dataclass
@@ -132,6 +150,8 @@ class Learner:
     """Wall clock at construction, s (for the closing log line only)."""
 
     def __post_init__(self):
+        self._rows = [SampleRows() for _ in self.q_networks]
+        """Per sensor, the standardised rows of its samples (``_lm_problem``)."""
         self.model_error = ModelError(self.config, self.steps)
         self.plant = self.model_error.verification_plant
         floor = self.config.online.damping_floor
@@ -164,58 +184,84 @@ class Learner:
         uniformly. ``exploring=False`` flies the controllers as they are, drawing nothing
         from the rng (the flight log's explored section is then 0).
         Returns (the pass, the explored section, -1 if none)."""
-        self.verify_if_due()
-        explored, offset = -1, None
-        if exploring:
-            explored, offset = exploration_offset(self.rng, self.sections,
-                                                  self.controllers[0].basis.shape[1],
-                                                  self.config.exploration, explore)
-            offset = offset[None]
-        alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
-        episode = rollout(self.model_error.flight_plant(self.step), self.controllers,
-                          self.inlet(self.step), 0, offset, self.model_error.flight_noise(1))
-        exit_mach = float(rollout_exit_mach(episode, self.plant)[0])
-        self.flight_log.append({"step": self.step, "altitude_km": float(alt), "mach": float(mach),
-                                "explored_section": explored + 1, "exit_mach": exit_mach,
-                                "choked": bool(episode.choked[0]),
-                                "cost": float(episode.cost[0])})
-        self.step += 1
-        self.progress.update(self.step, f"exit Mach {exit_mach:.3f}")
-        return episode, explored
+        return next(self.flight(1, explore, exploring))
 
-    def inlet(self, step: int) -> np.ndarray:
-        """(1, 4) the inlet state of time step ``step`` of the trajectory in force."""
+    def flight(self, count: int, explore: int | None = None, exploring: bool = True
+               ) -> Iterator[tuple[Rollout, int]]:
+        """The next ``count`` time steps (:meth:`time_step`), flown as one batch of passes:
+        the controllers in force fly them all, so they must not change until the last is
+        consumed (the Q networks may: the verification due at each step runs when that
+        step is taken, after the previous steps' evaluation). Every random draw is the
+        one its time step would make, in the same order."""
+        count = min(count, self.steps - self.step)
+        first = self.step
+        sections, basis = self.sections, self.controllers[0].basis.shape[1]
+        explored = np.full(count, -1)
+        offsets = None
+        if exploring:
+            offsets = np.zeros((count, sections, basis))
+            for k in range(count):
+                explored[k], offsets[k] = exploration_offset(
+                    self.rng, sections, basis, self.config.exploration, explore)
+        beta, load = self.model_error.flight_physics(np.arange(first, first + count))
+        before = [c.theta.copy() for c in self.controllers]
+        episodes = rollout(self.plant, self.controllers, self.inlet(first, count), 0, offsets,
+                           self.model_error.flight_noise(count), beta, load)
+        exits = rollout_exit_mach(episodes, self.plant)
+        costs = episodes.cost
+        for k in range(count):
+            self.verify_if_due()
+            if any(not np.array_equal(b, c.theta) for b, c in zip(before, self.controllers)):
+                raise RuntimeError(f"[{self.name}] the controllers changed inside a flight "
+                                   "flown as one batch")
+            alt, mach = self.trajectory.altitude_km[self.step], self.trajectory.mach[self.step]
+            self.flight_log.append({"step": self.step, "altitude_km": float(alt),
+                                    "mach": float(mach), "explored_section": int(explored[k]) + 1,
+                                    "exit_mach": float(exits[k]),
+                                    "choked": bool(episodes.choked[k]), "cost": float(costs[k])})
+            self.step += 1
+            self.progress.update(self.step, f"exit Mach {exits[k]:.3f}")
+            yield episodes.row(k), int(explored[k])
+
+    def inlet(self, step: int, count: int = 1) -> np.ndarray:
+        """(count, 4) the inlet states of time steps ``step``.. of the trajectory in force."""
         if self.inlets is None or self.inlets[0] is not self.trajectory:
             self.inlets = (self.trajectory, self.plant.inlet(self.trajectory.altitude_km,
                                                              self.trajectory.mach))
-        return self.inlets[1][step:step + 1]
+        return self.inlets[1][step:step + count]
 
     # -- policy evaluation: semi-batch Levenberg-Marquardt ----------------------------
     def _lm_problem(self, sensor: int, samples: list[Sample]):
+        """The Q network and its standardised inputs and targets of ``samples``. A
+        sample's row is computed once and stored (``_rows``): the network's
+        standardisation statistics never change on-line, and a window holds each sample up
+        to 30 times, a frozen network's up to 300 (the same bits: a sample's row does not
+        depend on the others)."""
         q = self.q_networks[sensor]
-        w = t(np.stack([s.state for s in samples]))
-        z = t(np.stack([s.log_alpha for s in samples]))
-        x = q.inputs(w, z).detach()
-        y = q.target(t([[s.target] for s in samples]))[:, 0].detach()
-        return functional(q.net), jacobian(q.net), flat_parameters(q.net), x, y
+        store = self._rows[sensor]
+        new = [s for s in samples if id(s) not in store.index]
+        if new:
+            store.add(new, q.inputs(np.stack([s.state for s in new]),
+                                    np.stack([s.log_alpha for s in new])),
+                      q.target(np.array([[s.target] for s in new]))[:, 0])
+        rows = np.fromiter((store.index[id(s)] for s in samples), np.int64, len(samples))
+        return q, store.x[rows], store.y[rows]
 
     def evaluate(self, sensor: int, samples: list[Sample]) -> None:
         """One LM step on the composite error of ``samples`` (the semi-batch window)."""
-        f, jac, theta, x, y = self._lm_problem(sensor, samples)
-        theta, _ = lm_step(f, theta, x, y, self.damping[sensor], jac_fn=jac)
-        set_flat_parameters(self.q_networks[sensor].net, theta)
+        q, x, y = self._lm_problem(sensor, samples)
+        lm.step(q.theta, x, y, q.HIDDEN, self.damping[sensor])
 
     def batch_fit(self, sensor: int, samples: list[Sample]) -> None:
         """The short batch LM fit at the end of an evaluation period."""
-        f, jac, theta, x, y = self._lm_problem(sensor, samples)
-        theta = lm_fit(f, theta, x, y, self.damping[sensor], self.config.online.batch_iterations,
-                       jac_fn=jac)
-        set_flat_parameters(self.q_networks[sensor].net, theta)
+        q, x, y = self._lm_problem(sensor, samples)
+        lm.fit(q.theta, x, y, q.HIDDEN, self.damping[sensor], self.config.online.batch_iterations)
 
     # -- policy improvement: steepest descent on Q (Eqs. 11-12) -----------------------
     def improve(self, sensor: int, states: np.ndarray) -> dict:
         """Lower the mean Q network output over ``states`` by steepest descent on the
-        controller's weights, with an adaptive step and the RMS log-alpha step limit.
+        controller's weights, with an adaptive step and the RMS log-alpha step limit
+        (the objective and its gradient: ``improvement.mean_q``).
 
         With ``online.improvement.rule: exploration_band`` a step is accepted only if it
         also keeps every log alpha weight at every one of ``states`` within the
@@ -227,43 +273,28 @@ class Learner:
         """
         imp = self.config.online.improvement
         band = math.log1p(self.config.exploration) if imp.rule == "exploration_band" else None
-        controller, q = self.controllers[sensor], self.q_networks[sensor]
-        w = t(states)
-        x = controller.inputs(w).detach()
-        f = functional(controller.net)
-        theta = flat_parameters(controller.net)
-        n = controller.basis.shape[1]
-
-        def mean_q(th):
-            z = f(th, x).reshape(-1, n)
-            return q(w, z).mean(), z
-
-        z0 = f(theta, x).reshape(-1, n).detach()
-        with torch.no_grad():
-            q_start = float(mean_q(theta)[0])
+        controller = self.controllers[sensor]
+        mean_q = MeanQ(controller, self.q_networks[sensor], states)
+        theta = controller.theta.copy()
+        q_start = mean_q(theta)
+        z0 = mean_q.z.copy()
         rate, accepted = imp.initial_step, 0
-        theta = theta.requires_grad_(True)
-        value, _ = mean_q(theta)
-        grad, = torch.autograd.grad(value, theta)
-        value = float(value.detach())
+        value, grad = mean_q.with_gradient(theta)
         for _ in range(imp.candidates):
-            with torch.no_grad():
-                candidate = theta - rate * grad
-                q_new, z_new = mean_q(candidate)
-                rms = float(sqrt(((z_new - z0) ** 2).mean()))
-                inside = band is None or float((z_new - z0).abs().max()) <= band
-            if float(q_new) < value and rms <= self.step_limit and inside:
-                theta = candidate.detach().requires_grad_(True)
-                value, _ = mean_q(theta)
-                grad, = torch.autograd.grad(value, theta)
-                value = float(value.detach())
+            candidate = theta - rate * grad
+            q_new = mean_q(candidate)
+            rms, largest = change(mean_q.z, z0)
+            inside = band is None or largest <= band
+            if q_new < value and rms <= self.step_limit and inside:
+                theta = candidate
+                value, grad = mean_q.with_gradient(theta)
                 rate *= imp.grow
                 accepted += 1
             else:
                 rate *= imp.shrink
-        set_flat_parameters(controller.net, theta.detach())
-        with torch.no_grad():
-            rms = float(sqrt(((mean_q(theta)[1] - z0) ** 2).mean()))
+        controller.theta = theta
+        mean_q(theta)
+        rms = change(mean_q.z, z0)[0]
         return {"sensor": sensor + 1, "accepted_steps": accepted, "q_before": q_start,
                 "q_after": value, "rms_log_alpha_change": rms, "states": len(states)}
 
@@ -288,8 +319,7 @@ class Learner:
         ctg = r.cost_to_go
         for i, q in enumerate(self.q_networks):
             reached = np.isfinite(ctg[:, i])
-            with torch.no_grad():
-                net = q(t(r.readings[reached, i]), t(r.log_alpha[reached, i])).numpy()
+            net = q(r.readings[reached, i], r.log_alpha[reached, i])
             self.verification.append({"step": self.step, "sensor": i + 1,
                                       "actual_q": float(ctg[reached, i].mean()),
                                       "network_q": float(net.mean()),
@@ -303,7 +333,7 @@ class Learner:
                                   "exit_mach": check["exit_mach"].tolist(),
                                   "mean_cost": check["mean_cost"]})
         log(f"[{self.name}] step {self.step}: improved sensor(s) "
-            f"{','.join(str(d['sensor']) for d in details)}; exit Mach at report point "
+            f"{','.join(str(d['sensor']) for d in details) or 'none'}; exit Mach at report point "
             f"{check['report_exit_mach']:.3f}, 9-point mean cost {check['mean_cost']:.3f}")
 
 
@@ -313,8 +343,8 @@ def make_learner(config: Config, case: str, design: Path, q_networks: Path, step
     seeded by config and case. ``kind``: :class:`Learner` or a subclass (the diagnosis's)."""
     controllers, _, _ = load_design(config, design)
     qs = load_q_networks(q_networks)
-    return kind(config, case, copy.deepcopy(controllers), copy.deepcopy(qs), step_limit,
-                case_rng(config, case), steps).start()
+    return kind(config, case, controllers, qs, step_limit, case_rng(config, case),
+                steps).start()
 
 
 def case_rng(config: Config, case: str) -> np.random.Generator:

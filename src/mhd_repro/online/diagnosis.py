@@ -24,17 +24,15 @@ the figure (``analysis/diagnosis.py``, ``plots/diagnosis.py``) count where it ha
 from __future__ import annotations
 
 import argparse
-import copy
 import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from ..config import PLANT_SECTIONS, load_config
 from ..design.closed_loop import policy_log_alpha, rollout
-from ..design.networks import Controller, tensor as t
+from ..design.networks import Controller
 from .. import outputs
 from . import stage
 from .common import Learner, make_learner
@@ -63,10 +61,12 @@ class DiagnosedLearner(Learner):
 
     def improve(self, sensor: int, states: np.ndarray) -> dict:
         if self.before is None:
-            self.before = copy.deepcopy(self.controllers)
+            self.before = [c.copy() for c in self.controllers]
         return super().improve(sensor, states)
 
     def record_improvement(self, details: list[dict]) -> None:
+        if self.before is None:                 # a round that improved nothing
+            self.before = [c.copy() for c in self.controllers]
         self.rows.extend(improvement_rows(self, self.before, [d["sensor"] - 1 for d in details],
                                           len(self.improvements) + 1))
         self.before = None
@@ -88,9 +88,8 @@ def improvement_rows(learner: Learner, before: list[Controller], sensors: list[i
         z_new = policy_log_alpha(learner.controllers[i], w)
         mixed = before[:i] + [learner.controllers[i]] + before[i + 1:]
         alone = rollout(plant, mixed, w, i).cost
-        with torch.no_grad():
-            q_old = learner.q_networks[i](t(w), t(z_old)).numpy()
-            q_new = learner.q_networks[i](t(w), t(z_new)).numpy()
+        q_old = learner.q_networks[i](w, z_old)
+        q_new = learner.q_networks[i](w, z_new)
         actual = old.cost_to_go[reached, i]
         for k, p in enumerate(reached):
             rows.append({
@@ -122,14 +121,13 @@ def write_rows(rows: list[dict], path: Path) -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("case", choices=list(stage.ALGORITHMS), help="update algorithm (Cases 1-3)")
-    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
-    parser.add_argument("--q-networks", type=Path, default=Path("results/offline/q_networks.pt"))
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.npz"))
+    parser.add_argument("--q-networks", type=Path, default=Path("results/offline/q_networks.npz"))
     outputs.add_arguments(parser, OUTPUTS, None)       # default results/diagnosis/<case>
 
 
 def run(args) -> int:
     config = load_config(args.config, args.overrides)
-    torch.set_num_threads(1)
     learner = diagnosed_learner(config, args.case, args.design, args.q_networks)
     stage.ALGORITHMS[args.case].learn(learner)
     paths = outputs.paths(args, OUTPUTS, Path("results/diagnosis") / args.case)

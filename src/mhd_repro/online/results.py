@@ -7,21 +7,21 @@ baselines' stage (which flies none of them) depends on no case module.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
-import torch
 
 from ..cases import gap_closed
-from ..design.optimum import load_optimum
+from ..design import networks
+from ..design.optimum_io import load_optimum
 from ..physics.plant import Plant
 from .common import Learner
 
 OUTPUTS = {"metrics": "metrics.json", "verification": "verification.csv",
-           "flight_log": "flight_log.csv", "networks": "networks.pt"}
+           "flight_log": "flight_log.csv", "networks": "networks.npz"}
 """A run's outputs: name -> file name under --out-dir (a baseline writes no verification)."""
 
 
@@ -94,12 +94,24 @@ def add_optimum(metrics: dict, plant: Plant, optimum_dir: Path) -> None:
                                        metrics["after"]["mean_cost"], mean)
 
 
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """Rows (dicts) as CSV, columns in their first appearance: pandas' ``to_csv`` format
+    (floats as their shortest repr, NaN as an empty field), without importing pandas."""
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow(["" if isinstance(v, float) and math.isnan(v) else v
+                             for v in (row.get(c, "") for c in columns)])
+
+
 def save(paths: dict[str, Path], learner: Learner, metrics: dict) -> None:
     """A run's outputs (:data:`OUTPUTS`, paths from :func:`mhd_repro.outputs.paths`): the
     verification (if it has Q networks), the flight log, the metrics and the networks."""
     if learner.q_networks:
-        pd.DataFrame(learner.verification).to_csv(paths["verification"], index=False)
-    pd.DataFrame(learner.flight_log).to_csv(paths["flight_log"], index=False)
+        write_rows(paths["verification"], learner.verification)
+    write_rows(paths["flight_log"], learner.flight_log)
     paths["metrics"].write_text(json.dumps(metrics, indent=2))
-    torch.save({"controllers": [c.state_dict() for c in learner.controllers],
-                "q_networks": [q.state_dict() for q in learner.q_networks]}, paths["networks"])
+    networks.save(paths["networks"], controllers=learner.controllers,
+                  q_networks=learner.q_networks)

@@ -30,11 +30,12 @@ def learn(learner: Learner) -> None:
     for sensor in reversed(range(learner.sections)):
         for _ in range(case.improvements_per_sensor):
             period = []
-            for _ in range(case.evaluation_steps):
-                episode, _ = learner.time_step(explore=sensor)
+            for episode, _ in learner.flight(case.evaluation_steps, explore=sensor):
                 sample = monte_carlo_samples(episode, sensor).get(sensor)
                 if sample is not None:
                     period.append(sample)
                     learner.evaluate(sensor, period[-window:])
-            learner.batch_fit(sensor, period)
-            learner.record_improvement([learner.improve(sensor, period_states(period))])
+            if period:       # no sample: every pass of the period choked upstream of it
+                learner.batch_fit(sensor, period)
+            learner.record_improvement([learner.improve(sensor, period_states(period))]
+                                       if period else [])

@@ -27,12 +27,14 @@ def learn(learner: Learner) -> None:
     window = learner.config.online.window
     for _ in range(case.improvements):
         period = {i: [] for i in range(learner.sections)}
-        for _ in range(case.evaluation_steps):
-            episode, explored = learner.time_step()
+        for episode, explored in learner.flight(case.evaluation_steps):
             for sensor, sample in monte_carlo_samples(episode, explored).items():
                 period[sensor].append(sample)
                 learner.evaluate(sensor, period[sensor][-window:])
+        # a sensor whose period brought no sample (every pass explored downstream of it;
+        # chance 0.75^150 for sensor 1) keeps its networks
         for sensor, samples in period.items():
-            learner.batch_fit(sensor, samples)
+            if samples:
+                learner.batch_fit(sensor, samples)
         learner.record_improvement([learner.improve(sensor, period_states(samples))
-                                    for sensor, samples in period.items()])
+                                    for sensor, samples in period.items() if samples])

@@ -4,7 +4,7 @@ Outputs (:data:`~mhd_repro.online.results.OUTPUTS`, under ``--out-dir``, default
 ``results/online/<case>``, or each by ``--output NAME=PATH``): ``verification.csv`` (step,
 sensor, actual average Q, network average Q), ``flight_log.csv`` (step, altitude, Mach,
 explored section, exit Mach, ...), ``metrics.json`` and the final networks
-``networks.pt`` (not committed).
+``networks.npz`` (not committed).
 """
 
 from __future__ import annotations
@@ -12,8 +12,6 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-
-import torch
 
 from ..cases import CASE_KEYS
 from ..config import PLANT_SECTIONS, load_config
@@ -34,8 +32,8 @@ assert tuple(ALGORITHMS) == CASE_KEYS, "one algorithm module per case of cases.p
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("case", choices=list(ALGORITHMS), help="update algorithm (Cases 1-3)")
-    parser.add_argument("--design", type=Path, default=Path("results/offline/design.pt"))
-    parser.add_argument("--q-networks", type=Path, default=Path("results/offline/q_networks.pt"))
+    parser.add_argument("--design", type=Path, default=Path("results/offline/design.npz"))
+    parser.add_argument("--q-networks", type=Path, default=Path("results/offline/q_networks.npz"))
     parser.add_argument("--optimum-dir", type=Path, default=None,
                         help="where the optimum stage wrote optimum.json and "
                              "optimum_currents.csv (for the gap to optimal)")
@@ -44,7 +42,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     config = load_config(args.config, args.overrides)
-    torch.set_num_threads(1)
     algorithm = ALGORITHMS[args.case]
     learner = make_learner(config, args.case, args.design, args.q_networks,
                            algorithm.steps(config), config.online.cases[args.case].step_limit)

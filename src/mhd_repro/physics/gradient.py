@@ -279,7 +279,7 @@ def _pass_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
         grad[gs[s]] += dj
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=FASTMATH)
 def _batch_gradient(w0, currents, beta, c, cost_par, ys, hs, gs, grad, out):
     for b in numba.prange(w0.shape[0]):
         _pass_gradient(w0[b], currents[b], beta, c, cost_par, ys[b], hs[b], gs[b], grad[b],

@@ -206,6 +206,70 @@ SERIAL_BATCH = 32
 """Batches smaller than this run on the calling thread."""
 
 
+# --- one section of one pass, for kernels that fly controllers (design/closed_loop.py) ----
+EXIT_P1, EXIT_TARGET, EXIT_R2, EXIT_LENGTH = range(4)
+"""Layout of the exit-cost vector ``e`` (``pack_exit``): p1, M_e, r2, L."""
+
+
+@numba.njit(cache=True, fastmath=FASTMATH)
+def fly_section(w, currents, beta, c, e, x0, last, buffers, w_next):
+    """One pass through one section from state w (4,) under ``currents`` (groups,), as
+    ``Plant.section`` computes it: w_next (4,) receives the state at the next sensor
+    (NaN where the flow chokes); returns (utility U_i, choked, x_choke from the inlet).
+    The utility carries the exit terms of Eq. 3 if the section is the last (``last``) or
+    the flow chokes in it. ``x0``: the section's start, m; ``buffers``: ``section_buffers``."""
+    w0, cur, beta1, states, choked, x_choke, choke_state, steps = buffers
+    for i in range(4):
+        w0[0, i] = w[i]
+    for g in range(currents.size):
+        cur[0, g] = currents[g]
+    beta1[0] = beta
+    integrate_pass(0, w0, cur, beta1, c, states, choked, x_choke, choke_state, steps)
+    groups = currents.size
+    if choked[0]:
+        utility = choke_state[0, 4]
+        end0, end1, end2 = choke_state[0, 0], choke_state[0, 1], choke_state[0, 2]
+        xc = x_choke[0] + x0
+        for i in range(4):
+            w_next[i] = np.nan
+    else:
+        utility = states[0, groups, 4]
+        end0, end1, end2 = states[0, groups, 0], states[0, groups, 1], states[0, groups, 2]
+        xc = np.nan
+        for i in range(4):
+            w_next[i] = states[0, groups, i]
+    if choked[0] or last:
+        mach = end1 / math.sqrt(c[GAMMA] * end2 / end0)
+        err = mach - e[EXIT_TARGET]
+        penalty = e[EXIT_R2] * (e[EXIT_LENGTH] - xc) / e[EXIT_LENGTH] if choked[0] else 0.0
+        utility += e[EXIT_P1] * (err * err) + penalty
+    return utility, choked[0], xc
+
+
+@numba.njit(cache=True, fastmath=FASTMATH)
+def section_buffers(groups):
+    """The scratch arrays of :func:`fly_section` for sections of ``groups`` groups."""
+    return (np.empty((1, 4)), np.empty((1, groups)), np.empty(1),
+            np.empty((1, groups + 1, 5)), np.zeros(1, np.bool_), np.full(1, np.nan),
+            np.full((1, 5), np.nan), np.zeros(1, np.int64))
+
+
+@numba.njit(cache=True, fastmath=FASTMATH)
+def sections(w, currents, beta, c, e, x0, last, w_next, utility, choked, x_choke):
+    """:func:`fly_section` for each row of w (batch, 4), currents (batch, groups) and
+    beta (batch,), on the calling thread."""
+    buffers = section_buffers(currents.shape[1])
+    for b in range(w.shape[0]):
+        utility[b], choked[b], x_choke[b] = fly_section(w[b], currents[b], beta[b], c, e,
+                                                        x0, last, buffers, w_next[b])
+
+
+def pack_exit(config: Config) -> np.ndarray:
+    """The exit-cost vector ``e`` of :func:`fly_section` (layout above) for ``config``."""
+    return np.array([config.cost.p1, config.cost.exit_mach_target, config.cost.r2,
+                     config.channel.length])
+
+
 def pack_constants(config: Config) -> np.ndarray:
     """The constants vector ``c`` of the kernels (layout above) for ``config``."""
     ch, pl, it = config.channel, config.plasma, config.integrator

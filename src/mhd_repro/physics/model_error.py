@@ -87,6 +87,22 @@ class ModelError:
             return plant_variant(self.config, self.recombination_factor(step))
         return self.verification_plant
 
+    def flight_physics(self, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(beta (n,) m^3/s, load factor (n,)) of the plants passes ``steps`` fly: the
+        values of :meth:`flight_plant`'s plants, for the rollout of many passes at once."""
+        steps = np.asarray(steps, dtype=np.int64)
+        recombination = self.config.plasma.recombination
+        if self.config.actual_plant.recombination_drift and self.leg_loads is None:
+            beta = np.array([recombination * self.recombination_factor(int(k)) for k in steps])
+        else:
+            beta = np.full(len(steps), recombination
+                           * self.config.actual_plant.recombination_factor)
+        if self.leg_loads is not None:
+            load = self.leg_loads[steps // self.config.online.leg_steps]
+        else:
+            load = np.full(len(steps), self.config.channel.load_factor)
+        return beta, load
+
     def flight_noise(self, batch: int) -> np.ndarray | None:
         """(batch, sensors, 4) multiplicative readings' noise of the passes to come, or
         None without sensor noise (nothing drawn)."""

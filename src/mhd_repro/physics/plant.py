@@ -150,6 +150,8 @@ class Plant:
         self.group_length = ch.length / ch.groups
         self.constants = kernels.pack_constants(config)
         """The kernels' constants vector (``kernels.pack_constants``)."""
+        self.exit_constants = kernels.pack_exit(config)
+        """The exit terms' constants (``kernels.pack_exit``)."""
 
     # -- building blocks -------------------------------------------------------------
     def inlet(self, altitude_km, mach) -> np.ndarray:
@@ -215,21 +217,31 @@ class Plant:
 
         Returns ``(next_state, utility, choked, x_choke)``: next_state (batch, 4) is NaN
         where the flow choked; the utility U_i includes the exit terms if this is the last
-        section or the flow choked in it; x_choke is measured from the inlet.
+        section or the flow choked in it; x_choke is measured from the inlet. One numba
+        call (``kernels.sections``), the code the closed-loop rollouts fly.
         """
         sections = self.config.channel.sensors - 1
         if not 0 <= index < sections:
             raise ValueError(f"section index must be in 0..{sections - 1}")
         self._check_groups(currents, self.config.groups_per_section)
-        seg = self.propagate(state, currents)
-        x0 = index * self.config.channel.length / sections
-        x_choke = seg.x_choke + x0
-        utility = seg.end_cost_integral.copy()
-        ends = seg.choked | (index == sections - 1)
-        exit_mach = mach_number(seg.end_state, self.gamma)
-        utility[ends] += self.exit_cost(exit_mach, x_choke)[ends]
-        next_state = np.where(seg.choked[:, None], np.nan, seg.states[:, -1])
-        return next_state, utility, seg.choked, x_choke
+        state = np.ascontiguousarray(np.atleast_2d(state), float)
+        currents = np.ascontiguousarray(np.atleast_2d(self.clip_currents(currents)))
+        batch = len(currents)
+        if state.shape != (batch, 4):
+            raise ValueError(f"state must have shape ({batch}, 4), got {state.shape}")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("start states must be finite (mask choked passes first)")
+        next_state = np.empty((batch, 4))
+        utility, x_choke = np.empty(batch), np.empty(batch)
+        choked = np.zeros(batch, bool)
+        kernels.sections(state, currents, np.full(batch, self.beta), self.constants,
+                         self.exit_constants, self.section_start(index),
+                         index == sections - 1, next_state, utility, choked, x_choke)
+        return next_state, utility, choked, x_choke
+
+    def section_start(self, index: int) -> float:
+        """Where section ``index`` (0-based) starts, m from the inlet."""
+        return index * self.config.channel.length / (self.config.channel.sensors - 1)
 
     def run(self, inlet: np.ndarray, currents: np.ndarray, profiles: bool = False
             ) -> PassResult:
