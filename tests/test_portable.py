@@ -11,7 +11,6 @@ import math
 
 import numba
 import numpy as np
-import pytest
 
 from mhd_repro import portable
 

@@ -168,3 +168,21 @@ def test_figure_data_round_trips_exactly(tmp_path):
     assert back["flags"].dtype == bool and back["flags"].tolist() == [True, False]
     assert back["n"] == 3.0 and back["name"] == "x"
     np.testing.assert_array_equal(back["nested"]["list"], [1e-17, 2.0])
+
+
+def test_reference_passes_in_worker_processes_equal_the_serial_ones(monkeypatch):
+    # The rule gives the stage two threads and so two spawned processes for the solve_ivp
+    # passes: each pass must come back with the bits it has when run in this process, in
+    # the cases' order.
+    rng = np.random.default_rng(3)
+    cases = validation.validation_cases(CONFIG, rng)
+    cases = {key: value[:5] for key, value in cases.items()}
+    plant = Plant(CONFIG, "nominal")
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
+    assert validation.workers() == 1
+    serial = validation.compare_with_reference(plant, cases)["reference"]
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "2")
+    assert validation.workers() == 2
+    pooled = validation.compare_with_reference(plant, cases)["reference"]
+    for key in validation.REFERENCE_KEYS:
+        np.testing.assert_array_equal(pooled[key], serial[key], err_msg=key)

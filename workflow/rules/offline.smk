@@ -16,9 +16,9 @@ rule optimum:
         overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
         outputs=output_options,
         values=sections("design.optimum"),
-    threads: 2
+    threads: 1    # 10.6 s on one thread, 8.3 s on two (warm): the other core goes to a design
     resources:
-        cpus_per_task=2, mem_mb=1000, runtime=10,
+        cpus_per_task=1, mem_mb=1000, runtime=10,
     log:
         "logs/offline/optimum.log",
     benchmark:

@@ -14,7 +14,8 @@ rule plant_validation:
     params:
         config_file=CONFIG_FILE,
         values=sections("physics.validation"),
-    threads: 2
+    threads: 2    # numba's threads, and as many processes for the solve_ivp reference passes
+    priority: 1   # at the head of the DAG, alone: the designs wait for it, the optimum does not
     resources:
         cpus_per_task=2, mem_mb=1000, runtime=10,
     log:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..cases import BASELINES, CASES, NEW_STEP
+from ..cases import BASELINES, CASES, NEW_STEP, OFF_THE_SHELF
 from .markdown import to_markdown
 
 STAGES = {
@@ -24,6 +24,7 @@ STAGES = {
     **{key: case.name for key, case in CASES.items()},
     **{key: f"{CASES[case].name}, exploration band" for key, case in NEW_STEP.items()},
     **{key: f"baseline: {label}" for key, label in BASELINES.items()},
+    **OFF_THE_SHELF,
 }
 """A benchmark file's name -> its stage (the main run's and the instances' names differ;
 the cases' and baselines' files are named by their keys)."""

@@ -24,7 +24,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -84,21 +87,48 @@ def validation_cases(config: Config, rng: np.random.Generator) -> dict[str, np.n
             "currents": np.vstack(currents), "uniform": np.array(is_uniform)}
 
 
+REFERENCE_KEYS = ("exit_mach", "cost", "choked", "x_choke")
+"""What the comparison reads of a reference pass."""
+
+
+def _reference_values(plant: Plant, inlet: np.ndarray, currents: np.ndarray) -> tuple:
+    r = reference_pass(plant, inlet, currents)
+    return tuple(getattr(r, key)[0] for key in REFERENCE_KEYS)
+
+
+def workers() -> int:
+    """Processes for the reference passes: numba's thread count (the rule's threads)."""
+    return max(1, int(os.environ.get("NUMBA_NUM_THREADS", "1")))
+
+
 def compare_with_reference(plant: Plant, cases: dict[str, np.ndarray]) -> dict:
-    """Plant and reference on every case; per-case arrays and the timing of both."""
+    """Plant and reference on every case; per-case arrays and the timing of both.
+
+    The reference passes (solve_ivp, whose right-hand side is a Python call per
+    evaluation) run in :func:`workers` processes, each pass on its own, so the values are
+    those of one process; ``spawn``, not ``fork``, as numba's threads may be running."""
     inlet = plant.inlet(cases["altitude_km"], cases["mach"])
     currents = cases["currents"]
     result = plant.run(inlet, currents)
     repeats = 3                       # best of a few: the machine is shared
     plant_time = min(_timed(lambda: plant.run(inlet, currents)) for _ in range(repeats))
-    ref = {"exit_mach": [], "cost": [], "choked": [], "x_choke": []}
+    ref = {key: [] for key in REFERENCE_KEYS}
     start = time.perf_counter()
-    for b in range(len(inlet)):
-        r = reference_pass(plant, inlet[b], currents[b])
-        for key in ref:
-            ref[key].append(getattr(r, key)[0])
-        if (b + 1) % 20 == 0 or b + 1 == len(inlet):
-            log(f"  {plant.kind}: reference pass {b + 1}/{len(inlet)}")
+    count = workers()
+    pool = (ProcessPoolExecutor(count, mp_context=multiprocessing.get_context("spawn"))
+            if count > 1 else None)
+    passes = (pool.map(_reference_values, [plant] * len(inlet), inlet, currents)
+              if pool is not None else map(_reference_values, [plant] * len(inlet), inlet,
+                                           currents))
+    try:
+        for b, values in enumerate(passes):
+            for key, value in zip(REFERENCE_KEYS, values):
+                ref[key].append(value)
+            if (b + 1) % 20 == 0 or b + 1 == len(inlet):
+                log(f"  {plant.kind}: reference pass {b + 1}/{len(inlet)}")
+    finally:
+        if pool is not None:
+            pool.shutdown()
     ref_time = time.perf_counter() - start
     return {"plant": result, "reference": {k: np.array(v) for k, v in ref.items()},
             "plant_passes_per_s": len(inlet) / plant_time,
