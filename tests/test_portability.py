@@ -13,10 +13,12 @@ also checks that numba's target changes no bit) and loaded from that cache under
 emulator, where LLVM would take minutes. No stage imports torch (tests/test_imports.py),
 so torch's and MKL's code paths are no longer on the results' path.
 
-Measured on a 2-core AVX-512 machine, 2 stages at a time, while the networks were still
-torch modules (each emulated stage then spent ~20 s importing torch): native chain 22 s
-(43 s of stage time), emulated 4 min 41 s (543 s of stage time: qemu runs the stages ~10x
-slower); the whole module 5.5 min.
+Measured on a quiet 2-core AMD EPYC (AVX2 and FMA, no AVX-512), 2 stages at a time, the
+numba kernels compiled into an empty cache: native chain 34 s (66 s of stage time),
+emulated 2 min 25 s (229 s of stage time, 133 s of it the plant validation, whose solve_ivp
+passes are Python run by qemu); the whole module 3 min 39 s. (With the networks in torch,
+on an AVX-512 machine: native 22 s, emulated 4 min 41 s, each emulated stage spending ~20 s
+importing torch.)
 """
 
 import shutil
