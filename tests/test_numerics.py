@@ -16,7 +16,7 @@ from mhd_repro import cli, numerics
 
 HOSTILE = {"MKL_CBWR": "AUTO", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
            "ATEN_CPU_CAPABILITY": "avx512", "NPY_DISABLE_CPU_FEATURES": "X86_V4",
-           "NUMBA_CPU_NAME": "haswell"}
+           "NUMBA_CPU_NAME": "haswell", "OPENBLAS_NUM_THREADS": "4"}
 """An environment that asks every library for another code path."""
 
 PROBE = ("import json, os; import mhd_repro; import numpy, torch; "
@@ -24,7 +24,7 @@ PROBE = ("import json, os; import mhd_repro; import numpy, torch; "
          "print(json.dumps({'problems': numerics.check(), 'mkl': numerics.mkl_cbwr(), "
          "'capability': torch.backends.cpu.get_cpu_capability(), "
          "'env': {k: os.environ.get(k) for k in ['MKL_CBWR', 'ATEN_CPU_CAPABILITY', "
-         "'NPY_ENABLE_CPU_FEATURES', 'NPY_DISABLE_CPU_FEATURES']}}))")
+         "'NPY_ENABLE_CPU_FEATURES', 'NPY_DISABLE_CPU_FEATURES', 'OPENBLAS_NUM_THREADS']}}))")
 
 
 def probe(code: str, **env: str) -> subprocess.CompletedProcess:
@@ -52,6 +52,26 @@ def test_libraries_loaded_before_the_package_are_reported_by_check_not_at_import
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""
     assert "torch's CPU capability is AVX2" in done.stdout
+
+
+def test_openblas_runs_one_thread_whatever_the_job_asks_for():
+    # Snakemake sets OPENBLAS_NUM_THREADS to a job's threads; at 2 instead of 1 scipy's
+    # L-BFGS-B ended three of the optimum's restart checks 1-2 ulp apart.
+    code = ("import json; import mhd_repro; import numpy, scipy.optimize; "
+            "from mhd_repro import numerics; "
+            "print(json.dumps([numerics.openblas_threads(), numerics.check()]))")
+    done = probe(code, OPENBLAS_NUM_THREADS="2")
+    assert done.returncode == 0, done.stderr
+    threads, problems = json.loads(done.stdout)
+    assert len(threads) == 2, threads             # numpy's OpenBLAS and scipy's
+    assert set(threads.values()) == {1} and problems == []
+    # Loaded before the package, OpenBLAS keeps the job's threads, and check() says so.
+    done = probe(code.replace("import mhd_repro; import numpy, scipy.optimize",
+                              "import numpy, scipy.optimize; import mhd_repro"),
+                 OPENBLAS_NUM_THREADS="2")
+    threads, problems = json.loads(done.stdout)
+    assert set(threads.values()) == {2}
+    assert sum("OpenBLAS" in line and "runs 2 threads" in line for line in problems) == 2
 
 
 def test_this_test_process_runs_the_portable_paths():

@@ -20,18 +20,19 @@ import workflow_run
 PAPER = {"before": 1.81, "simultaneous": 1.47, "sequential": 1.44, "bootstrapped": 1.51}
 
 MISSES = {
-    "before": ((1.582, 1.661),
+    "before": ((1.580, 1.651),
                "the off-line design on the actual plant: its controllers read the sensor "
                "states and raise the downstream currents on the actual plant, which corrects "
                "most of the model error before any learning; the nominal optimum flown "
                "open-loop on the actual plant gives 1.805, the paper's value (the README's "
                "results)"),
-    "sequential": ((1.455, 1.524),
-                   "Case 2 over the ten seeds ends at 1.490 +- 0.015 (1.470-1.508), near the "
+    "sequential": ((1.447, 1.538),
+                   "Case 2 over the ten seeds ends at 1.492 +- 0.019 (1.461-1.525), near the "
                    "actual plant's optimum (1.493); the paper's 1.44 is below every seed. With "
                    "torch's own sqrt in the fits (before portable.py) the interval was "
-                   "1.434-1.549 and held it: the miss is within what a last-bit change of the "
-                   "arithmetic moves ten seeds"),
+                   "1.434-1.549 and held it, with the torch networks after it 1.455-1.524, "
+                   "with the numba kernels 1.447-1.538: the miss is within what a last-bit "
+                   "change of the arithmetic moves ten seeds"),
 }
 """Stage -> (measured 95% prediction interval, rounded to 3 decimals; why it misses)."""
 

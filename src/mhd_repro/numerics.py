@@ -33,6 +33,11 @@ another CPU through CPUID, against the native run:
   name alone keeps the host's features, AVX-512 included).
 - Threads: the training stages run numba on one thread (``NUMBA_NUM_THREADS=1`` in the
   rules); numba's parallel kernels (the plant's large batches) split the batch, never a sum.
+  OpenBLAS runs one thread (``OPENBLAS_NUM_THREADS=1``, forced): Snakemake sets it to a
+  job's threads, and scipy's L-BFGS-B in the optimum's random restarts ended 1-2 ulp apart
+  at 1 and 2 (three of its 18 restart checks, the optima themselves the same), so a rule's
+  ``threads:`` or ``-c1`` would have moved committed bits. No stage's BLAS work is large
+  enough to gain from threads.
 
 The networks are numba kernels (``design/mlp.py`` and the modules that chain them), built
 from IEEE ``+ - * /`` and ``sqrt``, ``portable.py``'s own ``exp`` (IEEE operations alone)
@@ -61,6 +66,7 @@ SETTINGS = {
     "MKL_CBWR": "COMPATIBLE,STRICT",
     "ATEN_CPU_CAPABILITY": "default",
     "NPY_ENABLE_CPU_FEATURES": "X86_V2",
+    "OPENBLAS_NUM_THREADS": "1",
 }
 """Environment variables forced at import, over whatever the environment says."""
 
@@ -163,6 +169,9 @@ def check() -> list[str]:
         target = opt_func_info(func_name="^exp$", signature="float64")["exp"]["dd"]["current"]
         if not target.startswith("baseline"):
             problems.append(f"numpy's float64 exp dispatches to {target}, not its baseline")
+    for library, threads in openblas_threads().items():
+        if threads != 1:
+            problems.append(f"OpenBLAS ({library}) runs {threads} threads, not 1")
     if "torch" in sys.modules:
         torch = sys.modules["torch"]
         capability = torch.backends.cpu.get_cpu_capability()
@@ -173,6 +182,33 @@ def check() -> list[str]:
             problems.append(f"MKL's reproducibility branch is {branch:#x}, not "
                             f"COMPATIBLE,STRICT ({MKL_CBWR_COMPATIBLE_STRICT:#x})")
     return problems
+
+
+OPENBLAS_THREAD_QUERIES = ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+                           "openblas_get_num_threads64_", "openblas_get_num_threads")
+"""The thread-count query of an OpenBLAS build (numpy's 64-bit-integer one, scipy's, a
+system one), tried in this order."""
+
+
+def openblas_threads() -> dict[str, int]:
+    """Library file name -> thread count, for every OpenBLAS loaded in this process
+    (numpy and scipy each bundle one); {} where none is loaded yet."""
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = sorted({line.split()[-1] for line in maps
+                            if "openblas" in line and line.rstrip().endswith(".so")})
+    except OSError:                   # no /proc: not Linux, outside what the pins cover
+        return {}
+    counts = {}
+    for path in paths:
+        library = ctypes.CDLL(path)
+        for name in OPENBLAS_THREAD_QUERIES:
+            query = getattr(library, name, None)
+            if query is not None:
+                query.restype, query.argtypes = ctypes.c_int, []
+                counts[os.path.basename(path)] = int(query())
+                break
+    return counts
 
 
 def mkl_cbwr() -> int | None:
