@@ -11,8 +11,11 @@ import time
 import pytest
 import workflow_run
 
-KILLED_TARGET = "results/online/simultaneous/metrics.json"
-KILLED_LOG = "logs/online/simultaneous.log"
+KILLED_TARGET = "results/online/bootstrapped/metrics.json"
+KILLED_LOG = "logs/online/bootstrapped.log"
+"""Case 3, the longest on-line job (its learning 3-5 s after its first log line): Case 1
+now learns in 0.8 s, so the kill a second after its first line came after its outputs
+were written, and the killed run had nothing left to resume."""
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +48,7 @@ def test_a_second_run_does_nothing(fresh):
 
 
 def test_a_killed_run_resumes_to_the_committed_bits(fresh):
-    """Kill snakemake and its job while Case 1 learns (as a crash or a lost node would),
+    """Kill snakemake and its job while Case 3 learns (as a crash or a lost node would),
     unlock, resume: the job reruns from scratch and its results are the committed ones."""
     root = fresh.root
     env = {**os.environ, "PYTHONPATH": str(root / "src")}
