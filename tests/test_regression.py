@@ -187,7 +187,7 @@ FAMILY_PINS = [(family, method) for family in ("sensor_noise", "recombination_dr
                for method in ("simultaneous", "model_based")]
 """One real instance per family and kind of stage, rerun in the fresh copy after `all`
 and `baselines` and compared with the committed run byte for byte (the whole map is 240
-runs, about 40 minutes: `snakemake model_errors`, outside the suite)."""
+runs and five SAC runs, about 17 minutes: `snakemake model_errors`, outside the suite)."""
 
 
 def test_each_model_error_family_reruns_to_its_committed_runs(fresh):

@@ -70,7 +70,7 @@ def test_the_copy_is_the_working_tree_with_its_edits(tmp_path):
 
 def test_a_failed_fresh_run_is_not_retried_in_the_session(tmp_path_factory, monkeypatch):
     """A run that times out fails every test that needs it at once, with its reason,
-    instead of starting another 20-30 minutes for the next test."""
+    instead of starting another run of minutes for the next test."""
     calls = []
 
     def timeout(root):

@@ -1,8 +1,9 @@
 """One fresh end-to-end run of the workflow per test session, shared by the regression
 and paper tests: a copy of this repository's working tree as it is (uncommitted edits
 and new files included, ignored files left out; see :func:`snapshot`), then ``snakemake
--c2 all baselines --forceall`` there on the shipped config (about 14 minutes on 2 cores:
-ten seeds' chains, then the baselines on their designs).
+-c2 all baselines --forceall`` there on the shipped config (about 6 minutes on 2 cores:
+ten seeds' chains, then the baselines on their designs; 286-346 s in three rehearsals
+of ``.ci/run`` on a 2-core AMD EPYC).
 
 ``--forceall`` because the copy carries the committed ``results/``: without it Snakemake
 would find them up to date and compute nothing. The copy's ``src`` goes first on
@@ -33,9 +34,9 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 REUSE = "MHD_REPRO_FRESH_RUN"
 TIMEOUT = 60 * 60
-"""s, a guard against a hung run, not a speed check: the run took about 14 minutes on a
-2-core AVX-512 machine, and 20 and 30 minutes (1216 s, 1797 s; the same code, the jobs'
-own times 2323 s and 3449 s) at two hours of one day on a 2-core AMD EPYC."""
+"""s, a guard against a hung run, not a speed check: the run took 5.5-6 minutes on a
+2-core AMD EPYC with the networks as numba kernels (20-30 minutes while they were torch
+modules)."""
 
 
 @dataclass(frozen=True)
