@@ -183,6 +183,8 @@ def test_reference_passes_in_worker_processes_equal_the_serial_ones(monkeypatch)
     serial = validation.compare_with_reference(plant, cases)["reference"]
     monkeypatch.setenv("NUMBA_NUM_THREADS", "2")
     assert validation.workers() == 2
-    pooled = validation.compare_with_reference(plant, cases)["reference"]
+    with validation.reference_map(validation.workers()) as mapper:
+        assert mapper is not map
+        pooled = validation.compare_with_reference(plant, cases, mapper)["reference"]
     for key in validation.REFERENCE_KEYS:
         np.testing.assert_array_equal(pooled[key], serial[key], err_msg=key)

@@ -22,7 +22,9 @@ the total enthalpy h0 = gamma/(gamma-1) P/rho + v^2/2 (spec section 1).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import itertools
 import json
 import multiprocessing
 import os
@@ -101,12 +103,22 @@ def workers() -> int:
     return max(1, int(os.environ.get("NUMBA_NUM_THREADS", "1")))
 
 
-def compare_with_reference(plant: Plant, cases: dict[str, np.ndarray]) -> dict:
-    """Plant and reference on every case; per-case arrays and the timing of both.
+@contextlib.contextmanager
+def reference_map(count: int):
+    """The ``map`` the reference passes run through: ``count`` processes (``spawn``, not
+    ``fork``, as numba's threads may be running), or the builtin for one. Each pass runs
+    on its own, so its values are those of one process."""
+    if count <= 1:
+        yield map
+        return
+    with ProcessPoolExecutor(count, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield pool.map
 
-    The reference passes (solve_ivp, whose right-hand side is a Python call per
-    evaluation) run in :func:`workers` processes, each pass on its own, so the values are
-    those of one process; ``spawn``, not ``fork``, as numba's threads may be running."""
+
+def compare_with_reference(plant: Plant, cases: dict[str, np.ndarray], mapper=map) -> dict:
+    """Plant and reference on every case; per-case arrays and the timing of both. The
+    reference passes (solve_ivp, whose right-hand side is a Python call per evaluation)
+    run through ``mapper`` (:func:`reference_map`)."""
     inlet = plant.inlet(cases["altitude_km"], cases["mach"])
     currents = cases["currents"]
     result = plant.run(inlet, currents)
@@ -114,21 +126,12 @@ def compare_with_reference(plant: Plant, cases: dict[str, np.ndarray]) -> dict:
     plant_time = min(_timed(lambda: plant.run(inlet, currents)) for _ in range(repeats))
     ref = {key: [] for key in REFERENCE_KEYS}
     start = time.perf_counter()
-    count = workers()
-    pool = (ProcessPoolExecutor(count, mp_context=multiprocessing.get_context("spawn"))
-            if count > 1 else None)
-    passes = (pool.map(_reference_values, [plant] * len(inlet), inlet, currents)
-              if pool is not None else map(_reference_values, [plant] * len(inlet), inlet,
-                                           currents))
-    try:
-        for b, values in enumerate(passes):
-            for key, value in zip(REFERENCE_KEYS, values):
-                ref[key].append(value)
-            if (b + 1) % 20 == 0 or b + 1 == len(inlet):
-                log(f"  {plant.kind}: reference pass {b + 1}/{len(inlet)}")
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    passes = mapper(_reference_values, itertools.repeat(plant), inlet, currents)
+    for b, values in enumerate(passes):
+        for key, value in zip(REFERENCE_KEYS, values):
+            ref[key].append(value)
+        if (b + 1) % 20 == 0 or b + 1 == len(inlet):
+            log(f"  {plant.kind}: reference pass {b + 1}/{len(inlet)}")
     ref_time = time.perf_counter() - start
     return {"plant": result, "reference": {k: np.array(v) for k, v in ref.items()},
             "plant_passes_per_s": len(inlet) / plant_time,
@@ -273,9 +276,10 @@ def validate_plant(config: Config) -> tuple[dict, dict]:
     metrics = {"cases_per_plant": int(len(cases["mach"])), "mach_tolerance": tolerance,
                "x_choke_tolerance_m": x_tolerance, "plants": {}}
     scatter = {}
-    for kind in Plant.KINDS:
-        metrics["plants"][kind], scatter[kind] = plant_summary(Plant(config, kind), cases,
-                                                               tolerance, x_tolerance)
+    with reference_map(workers()) as mapper:          # one set of processes for both plants
+        for kind in Plant.KINDS:
+            metrics["plants"][kind], scatter[kind] = plant_summary(
+                Plant(config, kind), cases, tolerance, x_tolerance, mapper)
     metrics["within_tolerance"] = all(p["within_tolerance"] for p in metrics["plants"].values())
     metrics["choke_disagreements"] = sum(p["choke_disagreements"]
                                          for p in metrics["plants"].values())
@@ -291,11 +295,11 @@ def validate_plant(config: Config) -> tuple[dict, dict]:
 
 
 def plant_summary(plant: Plant, cases: dict[str, np.ndarray], tolerance: float,
-                  x_tolerance: float) -> tuple[dict, dict]:
+                  x_tolerance: float, mapper=map) -> tuple[dict, dict]:
     """One plant on the grid: (its metrics: errors against the reference, tolerances met,
     conservation residuals, speed; the figure's scatter: per case the mean current, the
     profile kind, the choke flag and the exit-Mach error)."""
-    comparison = compare_with_reference(plant, cases)
+    comparison = compare_with_reference(plant, cases, mapper)
     summary = error_summary(comparison["plant"], comparison["reference"])
     summary["within_tolerance"] = bool(
         summary["exit_mach_max_abs_error"] <= tolerance
