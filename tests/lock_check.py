@@ -2,12 +2,12 @@
 
 Two checks, both without a network:
 
-- *installed = locked*: every distribution that ``mhd-repro[test,cluster]`` needs,
+- *installed = locked*: every distribution that ``mhd-repro[test,cluster,sac]`` needs,
   transitively, as the installed packages' own metadata says, is installed at exactly the
   version the lock pins, and the lock pins nothing else. Packages the machine carries for
   other reasons are not the project's and are not compared.
 - *lock current with pyproject.toml*: every requirement pyproject.toml states (runtime,
-  test and cluster extras) is in the lock, at a version its specifier admits. Adding or
+  test, cluster and sac extras) is in the lock, at a version its specifier admits. Adding or
   narrowing a dependency without regenerating the lock fails here.
 
 Run as a script (``.ci/run`` does, so CI's log shows the result) or through
@@ -30,7 +30,7 @@ from packaging.version import Version
 ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "requirements" / "lock.txt"
 PROJECT = "mhd-repro"
-EXTRAS = ("test", "cluster")
+EXTRAS = ("test", "cluster", "sac")
 LOCK_PYTHON = "3.11"
 """The Python the lock was resolved for (pip-compile writes it in the lock's header)."""
 
