@@ -15,6 +15,25 @@ import pytest
 matplotlib.use("Agg")   # no display on CI; figures are written to files
 
 
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "fresh_run: reads the session's fresh run of the workflow "
+                   "(tests/workflow_run.py); selecting one starts that run at collection")
+
+
+def pytest_collection_finish(session):
+    """Start the fresh run in the background as soon as the session is known to need it
+    (a selected test is marked ``fresh_run``): it computes for minutes on both cores while
+    the tests before the first that reads it keep mostly one busy (workflow_run.start).
+    A test that reads it unmarked still gets it, computed when first asked for."""
+    if session.config.option.collectonly:
+        return
+    if any(item.get_closest_marker("fresh_run") for item in session.items):
+        import workflow_run
+
+        workflow_run.start(session.config._tmp_path_factory)
+
+
 def _torch_state():
     """(default dtype, thread count) of torch if a test has imported it, else None."""
     torch = sys.modules.get("torch")

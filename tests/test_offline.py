@@ -1,6 +1,7 @@
 """Off-line design (Ref. 10, spec section 5) and the Q-network initialisation (Eq. 7)."""
 
 import numpy as np
+import pytest
 
 from conftest import small_config
 from mhd_repro.design import baseline_policy, offline, qinit
@@ -85,6 +86,7 @@ def test_q_networks_fit_equation_7(small_offline):
         assert np.sqrt(np.mean((pred - q) ** 2)) < 0.1
 
 
+@pytest.mark.fresh_run
 def test_design_is_within_0_03_of_the_nominal_optimum_at_every_point(tmp_path_factory):
     """From the session's fresh workflow run: the DP design on the nominal model against the
     direct optimum of its 100 currents. Measured: the design is 0.0017-0.0135 above the

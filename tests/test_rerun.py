@@ -11,6 +11,8 @@ import time
 import pytest
 import workflow_run
 
+pytestmark = pytest.mark.fresh_run
+
 KILLED_TARGET = "results/online/bootstrapped/metrics.json"
 KILLED_LOG = "logs/online/bootstrapped.log"
 """Case 3, the longest on-line job (its learning 3-5 s after its first log line): Case 1

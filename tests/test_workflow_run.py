@@ -79,6 +79,7 @@ def test_a_failed_fresh_run_is_not_retried_in_the_session(tmp_path_factory, monk
     monkeypatch.setattr(workflow_run, "_run_workflow", timeout)
     monkeypatch.setattr(workflow_run, "_RUN", None)
     monkeypatch.setattr(workflow_run, "_FAILED", None)
+    monkeypatch.setattr(workflow_run, "_BACKGROUND", None)
     monkeypatch.delenv(workflow_run.REUSE, raising=False)
     with pytest.raises(subprocess.TimeoutExpired):
         workflow_run.fresh_run(tmp_path_factory)

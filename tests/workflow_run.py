@@ -25,6 +25,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,6 +66,10 @@ class FreshRun:
 _RUN: FreshRun | None = None
 _FAILED: str | None = None
 """The first line of the session's failed fresh run, if it failed."""
+_BACKGROUND: threading.Thread | None = None
+"""The thread computing the session's fresh run, once :func:`start` has started it."""
+_OUTCOME: dict = {}
+"""What the background run ended with: ``run`` (a FreshRun) or ``error``."""
 
 
 def head_commit(repo: Path) -> str:
@@ -149,18 +154,49 @@ def _run_workflow(root: Path) -> FreshRun:
     return FreshRun(root, seconds)
 
 
+def _base(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    keep = os.environ.get(REUSE)
+    base = Path(keep) if keep else tmp_path_factory.mktemp("fresh_run")
+    base.mkdir(parents=True, exist_ok=True)
+    return base
+
+
+def start(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Start the session's fresh run in a background thread (conftest.py does, when
+    collection is done and a selected test is marked ``fresh_run``), so that it computes
+    while the tests before the first that needs it run: those mostly keep one core busy,
+    the run's two jobs take the rest. :func:`fresh_run` waits for it. A second call, or
+    one after the run, does nothing."""
+    global _BACKGROUND
+    if _BACKGROUND is not None or _RUN is not None or _FAILED is not None:
+        return
+    root = _base(tmp_path_factory) / "repo"
+
+    def work():
+        try:
+            _OUTCOME["run"] = _run_workflow(root)
+        except BaseException as err:        # pytest.fail's too: re-raised by fresh_run
+            _OUTCOME["error"] = err
+    _BACKGROUND = threading.Thread(target=work, name="fresh run", daemon=True)
+    _BACKGROUND.start()
+
+
 def fresh_run(tmp_path_factory: pytest.TempPathFactory) -> FreshRun:
-    """The session's fresh run (computed on the first call, then reused)."""
+    """The session's fresh run (the background one of :func:`start` if it was started,
+    else computed on the first call; then reused)."""
     global _RUN
     global _FAILED
     if _FAILED is not None:       # one attempt per session: a second would take as long
         pytest.fail(f"the session's fresh run failed earlier: {_FAILED}")
     if _RUN is None:
-        keep = os.environ.get(REUSE)
-        base = Path(keep) if keep else tmp_path_factory.mktemp("fresh_run")
-        base.mkdir(parents=True, exist_ok=True)
         try:
-            _RUN = _run_workflow(base / "repo")
+            if _BACKGROUND is not None:
+                _BACKGROUND.join()
+                if "error" in _OUTCOME:
+                    raise _OUTCOME["error"]
+                _RUN = _OUTCOME["run"]
+            else:
+                _RUN = _run_workflow(_base(tmp_path_factory) / "repo")
         except (subprocess.TimeoutExpired, pytest.fail.Exception) as err:
             _FAILED = str(err).splitlines()[0]
             raise
