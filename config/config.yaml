@@ -1,7 +1,8 @@
 # The experiment. Values follow ../shared/spec/plant.md (names in comments); SI units
 # unless a key says otherwise (altitudes in km, speeds as Mach numbers at the edges).
 seed: 0                        # the run Figs. 4-9 draw (the paper's single run)
-seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # each runs the whole chain in `all`; the statistics table is over these
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # each runs the whole chain in `all`; the development seeds: every setting below was chosen on these
+held_out_seeds: [10, 11, 12, 13, 14, 15, 16, 17, 18, 19]   # flown like `seeds`, reported beside them; no setting may be chosen on these
 
 channel:                       # spec section 1
   length: 3.0                  # L, m
@@ -151,7 +152,8 @@ sac:                           # `snakemake model_errors` (our addition): SAC fr
 new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "The new improvement step"): the experiment's `online` with these values replaced
   improvement: {rule: exploration_band}   # the step alone: each case keeps the paper's schedule
   # Halving the evaluation periods of Cases 2 and 3 at the same passes doubles their improvements (the band keeps each one within the
-  # exploration's reach): over the ten seeds 92.3%/84.5% (Case 2) and 91.9%/89.1% (Case 3) of the gap, mean/worst, but about 6% of
-  # their improvements then raise the 9-point cost (Case 1 halved: 92.8%/85.0%, worse). To fly that variant, add:
+  # exploration's reach): on the development seeds 92.3%/89.6% (Case 2) and 90.8%/85.6% (Case 3) of the gap, mean/worst (held-out
+  # 92.2%/88.5% and 89.9%/83.3%), but 6-12% of their improvements then raise the 9-point cost (Case 1 halved: 94.3%/88.1%, worse;
+  # README "The new improvement step"). To fly that variant, add:
   # cases: {sequential: {evaluation_steps: 75, improvements_per_sensor: 4},
   #         bootstrapped: {schedule: [[75, 75, 75, 75], [63, 62, 50, 50], [45, 45, 30, 30], [25, 25, 25, 25]]}}

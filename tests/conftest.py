@@ -57,6 +57,12 @@ def reset_global_state():
             torch.set_num_threads(torch_threads)
 
 
+def flown_seeds(raw: dict) -> list[int]:
+    """The seeds `all` flies for a config mapping ``raw``: the development ``seeds`` (with
+    the main run's ``seed``) and the ``held_out_seeds`` (workflow/rules/instances.smk)."""
+    return sorted(set(raw["seeds"]) | {raw["seed"]} | set(raw.get("held_out_seeds", [])))
+
+
 def small_config(**sections):
     """The shipped config with smaller stages: ``sections`` maps 'a.b' keys to values."""
     import copy

@@ -1,5 +1,8 @@
 """The baselines (issue 11): each one's pieces on small problems with known answers, the
 stage's determinism under a seed, the comparison table's arithmetic and the target's DAG.
+The table's seed sets, its passes to each share of the gap (against hand-counted curves)
+and its ranking's robustness (a first place that differs between the sets is printed
+"not robust"), and the figure's marks at those passes.
 
 - The redesign, given exact transitions (actual plant = nominal model), brings a
   deliberately detuned design back to the design's cost: the DP machinery it re-uses
@@ -20,7 +23,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import small_config
+from conftest import flown_seeds, small_config
 
 from mhd_repro.analysis import baselines as compare
 from mhd_repro.analysis import improvement_step as step_table
@@ -217,13 +220,45 @@ def test_the_stage_refuses_a_config_without_baselines(tmp_path, small_offline):
 
 # --- the comparison ---------------------------------------------------------------------
 def _metrics(method, seed, costs, exit_mach):
-    """metrics.json of a run whose curve has the given 9-point costs every 150 passes."""
+    """metrics.json of a run whose curve has the given 9-point costs every 150 passes
+    (the design's cost 0, the optimum's -2: a cost c closes -c/2 of the gap)."""
     case, rule = method_case_and_rule(method)
     return {"case": case, "seed": seed, "steps": 150 * (len(costs) - 1),
             **({"improvement_rule": rule} if rule else {}),
-            "before": {"mean_cost": costs[0]}, "optimum": {"mean_cost": -2.0},
+            "before": {"mean_cost": costs[0], "report_exit_mach": 1.6},
+            "optimum": {"mean_cost": -2.0, "report_exit_mach": 1.49},
+            "report_point": {"altitude_km": 30.0, "mach": 8.0},
             "curve": [{"step": 150 * k, "mean_cost": c, "report_exit_mach": exit_mach}
                       for k, c in enumerate(costs)]}
+
+
+def _costs(gaps):
+    """The costs of :func:`_metrics` whose curve closes ``gaps`` of the gap."""
+    return [-2.0 * g for g in gaps]
+
+
+def _write(tmp_path, method, seed, gaps):
+    """A run directory of ``method`` and ``seed`` closing ``gaps`` every 150 passes; its
+    ``--run`` entry (seed, factor, method, directory)."""
+    run = tmp_path / f"{method}{seed}"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps(_metrics(method, seed, _costs(gaps), 1.5)))
+    return (seed, 1.6, method, run)
+
+
+def _table(tmp_path, listed, held_out=()):
+    """The baselines table of the listed runs through the command line: its outputs."""
+    from mhd_repro import cli
+
+    argv = ["baseline-table", "--exit-mach-target", "1.5", "--out-dir", str(tmp_path / "out")]
+    for seed, factor, method, run in listed:
+        argv += ["--run", str(seed), str(factor), method, str(run)]
+    if held_out:
+        argv += ["--held-out", *map(str, held_out)]
+    assert cli.main(argv) == 0
+    out = tmp_path / "out"
+    return (pd.read_csv(out / "runs.csv"), pd.read_csv(out / "baselines.csv"),
+            pd.read_csv(out / "baselines_ranking.csv"), (out / "baselines.md").read_text())
 
 
 def test_gap_closed_is_read_from_the_curve_at_the_passes(tmp_path):
@@ -259,15 +294,150 @@ def test_the_budget_is_the_passes_the_baselines_flew(tmp_path):
 
 def test_summary_is_mean_and_sample_sd_over_seeds():
     runs = pd.DataFrame([{"method": "spsa", "seed": s, "gap_closed_150": g,
-                          "gap_closed_300": g, "gap_closed_750": g, "exit_mach_750": 1.5}
+                          "gap_closed_300": g, "gap_closed_750": g, "exit_mach_750": 1.5,
+                          "passes_to_50": 150.0, "passes_to_80": 300.0, "passes_to_90": 450.0}
                          for s, g in enumerate([0.2, 0.4, 0.6])])
-    row = compare.summarise(runs, 750).set_index("metric").loc["gap_closed_150"]
+    summary = compare.summarise(compare.with_sets(runs, []), 750)
+    assert list(summary.set.unique()) == ["development", "all"]
+    row = summary[summary.set == "all"].set_index("metric").loc["gap_closed_150"]
     assert (row["mean"], row.sd, row["min"], row["max"]) == pytest.approx((0.4, 0.2, 0.2, 0.6))
+
+
+# Hand-counted curves, the gap closed every 150 passes from 0 to 750 (Case 2's to 1200),
+# and their passes to 50%, 80% and 90% of the gap kept to the end (inf: never).
+NEVER = math.inf
+HAND_COUNTED = {
+    "dips": ([0, 0.85, 0.7, 0.82, 0.9, 0.95], (150, 450, 600)),    # 80% at 150, lost at 300
+    "never": ([0, 0.3, 0.45, 0.6, 0.55, 0.4], (NEVER, NEVER, NEVER)),   # 50% at 450, lost
+    "last": ([0, 0.5, 0.6, 0.7, 0.75, 0.81], (150, 750, NEVER)),   # 80% at its last point
+    "long": ([0, 0.6, 0.7, 0.85, 0.85, 0.9, 0.7, 0.85, 0.86], (150, 1050, NEVER)),  # 1200
+}
+
+
+@pytest.mark.parametrize("name", list(HAND_COUNTED))
+def test_the_passes_to_each_share_of_the_gap_are_the_hand_counted_ones(tmp_path, name):
+    """From the first verification after which the gap closed stays at or above the share
+    to the curve's end: a curve that falls back below it counts from its return (dips), one
+    below it at the end never (never), one there only at its last point at that point
+    (last), a Case 2 flown past the budget on its whole curve: at 90% at 750 passes but
+    below after, at 80% from 1050 (long)."""
+    gaps, expected = HAND_COUNTED[name]
+    method = "sequential" if name == "long" else "spsa"
+    seed, _, _, run = _write(tmp_path, method, 0, gaps)
+    row = compare.read_run(seed, method, run, budget=750)
+    assert tuple(row[c] for c in compare.PASSES_TO) == expected
+
+
+def test_the_tables_give_the_median_and_worst_passes_and_never(tmp_path):
+    """Three seeds of one method, the dips, never and last curves above: to 50%, 150, 150
+    and never (median 150, worst never); to 80%, 450, never, 750 (the median 750); to 90%,
+    600 and twice never (the median never). Four seeds: the lower median, a seed's own
+    count (450, 750, 1050, never: 750)."""
+    listed = [_write(tmp_path, "spsa", seed, HAND_COUNTED[name][0])
+              for seed, name in enumerate(("dips", "never", "last"))]
+    runs, summary, _, md = _table(tmp_path, listed)
+    stats = summary[(summary.set == "all") & summary.metric.str.startswith("passes_to")
+                    ].set_index("metric")
+    assert stats["median"].tolist() == [150, 750, NEVER]
+    assert stats["max"].tolist() == [NEVER] * 3
+    assert stats["mean"].isna().all() and stats["sd"].isna().all()     # undefined with a never
+    assert runs.passes_to_80.tolist() == [450, NEVER, 750]
+    assert "| 150 (never) | 750 (never) | never |" in md
+    assert compare.lower_median(np.array([450, 750, 1050, NEVER])) == 750
+
+
+def test_held_out_seeds_are_a_set_of_their_own_beside_the_development_seeds(tmp_path):
+    """Two development seeds and two held-out: the CSV has each statistic per set
+    (development, held-out, all), the markdown the development and held-out values side by
+    side and which seeds they are; a held-out seed without a run is refused."""
+    listed = [_write(tmp_path, method, seed, [0, 0.2, 0.4, 0.6, 0.8, 0.5 + 0.1 * seed])
+              for method in ("spsa", "model_based") for seed in range(4)]
+    runs, summary, _, md = _table(tmp_path, listed, held_out=[2, 3])
+    assert runs.set.tolist() == ["development"] * 2 + ["held-out"] * 2 + ["development"] * 2 \
+        + ["held-out"] * 2
+    at750 = summary[summary.metric == "gap_closed_750"].set_index(["set", "method"])
+    assert at750.loc[("development", "spsa"), "mean"] == pytest.approx(0.55)
+    assert at750.loc[("held-out", "spsa"), "mean"] == pytest.approx(0.75)
+    assert at750.loc[("all", "spsa"), "seeds"] == 4
+    assert "| SPSA (model-free) | 2 / 2 | 20% ± 0% / 20% ± 0% |" in md
+    assert "Cells a / b: the development seeds (0-1) / the held-out seeds (2-3)." in md
+    with pytest.raises(ValueError, match=r"held-out seed\(s\) \[7\] have no run"):
+        compare.with_sets(runs, [7])
+
+
+def test_a_first_place_that_differs_between_the_seed_sets_is_printed_not_robust(tmp_path):
+    """SPSA first on the development seeds (85% against 70%), the redesign on the
+    held-out ones (85% against 55%) and on all (77.5% against 70%): no method is picked,
+    the line says "not robust" and gives each set's first two. Without the held-out seeds
+    (one set) the same runs pick the redesign."""
+    gaps = {"spsa": [0.9, 0.8, 0.5, 0.6], "model_based": [0.7, 0.7, 0.8, 0.9]}
+    listed = [_write(tmp_path, method, seed, [0, 0.2, 0.3, 0.4, 0.5, g])
+              for method, per_seed in gaps.items() for seed, g in enumerate(per_seed)]
+    _, _, ranking, md = _table(tmp_path, listed, held_out=[2, 3])
+    assert ranking["first"].tolist() == ["spsa", "model_based", "model_based"]
+    assert (ranking.verdict == "not robust").all()
+    line = md.strip().splitlines()[-1]
+    assert line.startswith("- First at 750 passes: **not robust**. On the development "
+                           "seeds: SPSA (model-free) 85.0%, then model-based redesign 70.0%")
+    assert "On the held-out seeds: model-based redesign 85.0%, then SPSA" in line
+    assert "On all the seeds: model-based redesign 77.5%" in line
+    _, _, ranking, md = _table(tmp_path / "one", listed)
+    assert ranking.set.tolist() == ["development", "all"]
+    assert (ranking.verdict == "model_based").all()
+    assert md.strip().splitlines()[-1].startswith(
+        "- First at 750 passes: **model-based redesign**. On the development seeds: "
+        "model-based redesign 77.5%, then SPSA (model-free) 70.0%")
+
+
+def test_the_paired_difference_is_over_the_seeds_both_flew():
+    """By hand: SPSA on seeds 0 and 1 (90%, 70%: mean 80%), the redesign on 0-2 (50%,
+    60%, 100%: mean 70%). First SPSA, then the redesign; paired on seeds 0 and 1 the
+    differences are 40 and 10 points: mean 25, sd sqrt(2 x 15^2) = 21.2, SPSA ahead on
+    both (the difference of the means, 10 points, would hide that seed 2 is the
+    redesign's best)."""
+    runs = pd.DataFrame([{"method": m, "seed": s, "gap_closed_750": g}
+                         for m, per_seed in (("spsa", [0.9, 0.7]),
+                                             ("model_based", [0.5, 0.6, 1.0]))
+                         for s, g in enumerate(per_seed)])
+    row = compare.ranking(compare.with_sets(runs, []), "gap_closed_750",
+                          compare.METHODS).set_index("set").loc["all"]
+    assert (row["first"], row.second) == ("spsa", "model_based")
+    assert (row.first_mean, row.second_mean) == pytest.approx((0.8, 0.7))
+    assert (row.paired_seeds, row.first_ahead) == (2, 2)
+    assert row.difference_mean == pytest.approx(0.25)
+    assert row.difference_sd == pytest.approx(math.sqrt(2 * 0.15 ** 2))
+
+
+def test_the_figure_marks_each_methods_median_passes_to_80_and_90_percent(tmp_path):
+    """On panel (a), a circle at the median passes to 80% and a diamond at those to 90%
+    on each method's mean cost, none where the median is never: SPSA's seeds (dips, last,
+    dips) at 450 and 600, the redesign's (never, never, last) none."""
+    import matplotlib.pyplot as plt
+
+    from mhd_repro.plots.baselines import baselines_figure, median_passes
+    from mhd_repro.plots.learning import read_curves
+
+    listed = [_write(tmp_path, method, seed, HAND_COUNTED[name][0])
+              for method, names in (("spsa", ("dips", "last", "dips")),
+                                    ("model_based", ("never", "never", "last")))
+              for seed, name in enumerate(names)]
+    runs = pd.DataFrame([compare.read_run(s, m, d, 750) for s, _, m, d in listed])
+    medians = median_passes(runs)
+    assert medians == {"spsa": {0.8: 450, 0.9: 600}, "model_based": {0.8: NEVER, 0.9: NEVER}}
+    curves = read_curves(listed)
+    fig = baselines_figure(curves, medians, 1.5, 750, "(30 km, M 8)")
+    marks = {line.get_marker(): (line.get_xdata()[0], line.get_ydata()[0])
+             for line in fig.axes[0].lines if line.get_marker() in ("o", "D")}
+    spsa = curves[curves.case == "spsa"].groupby("step").mean_cost.mean()
+    assert marks == {"o": (450, spsa[450]), "D": (600, spsa[600])}
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "median passes to 80% of the gap, kept to the end" in labels
+    plt.close(fig)
 
 
 # --- the target -------------------------------------------------------------------------
 def test_baselines_target_runs_both_methods_per_seed_outside_all(bare_clone):  # noqa: F811
-    seeds = len(yaml.safe_load(DEFAULT_CONFIG.read_text())["seeds"])
+    seeds = len(flown_seeds(yaml.safe_load(DEFAULT_CONFIG.read_text())))
     jobs = planned(bare_clone, "baselines", force=True)
     assert jobs["baseline"] == 2 * seeds
     assert jobs["baseline_table"] == 1 and jobs["figure_baselines"] == 1
@@ -311,11 +481,35 @@ def test_the_improvement_step_table_counts_the_improvements_that_raised_the_cost
     assert paper.gap_closed_end == pytest.approx(0.8)
     band = runs[runs.method == "sequential_band"].iloc[0]
     assert (band.improvements, band.improvements_not_worse) == (5, 5)
-    summary = step_table.summarise(runs)
-    text = step_table.markdown(summary)
+    summary = step_table.summarise(compare.with_sets(runs, []))
+    text = step_table.markdown(summary, {"development": [0, 1], "all": [0, 1]})
     assert "| Case 1, simultaneous | 2 | 750 | 82.5% ± 3.5% | 80.0% |" in text
     assert "6 of 10 (60%)" in text and "10 of 10 (100%)" in text
     assert text.rstrip().endswith("ahead of the model-based redesign (90.0%, +5.0 points).")
+
+
+def test_the_improvement_step_table_gives_each_seed_set_its_line(tmp_path):
+    """Seed 0 a development seed, seed 1 held out: the band's Case 1 ahead of the
+    redesign on the one (95% against 90%), behind on the other (85% against 90%); the
+    table shows both seeds' values side by side and a line per set."""
+    def costs_of(method, seed):
+        if method.endswith("_band"):
+            return [0.0, -1.0, -1.2, -1.4, -1.6, -1.9 if seed == 0 else -1.7]
+        return [0.0, -1.0, -1.2, -1.4, -1.6, -1.8]
+    runs = _step_runs(tmp_path, costs_of)
+    args = argparse.Namespace(run=[[str(s), str(f), m, str(d)] for s, f, m, d in runs])
+    args.out_dir, args.outputs, args.held_out = tmp_path / "out", [], [1]
+    assert step_table.run(args) == 0
+    text = (tmp_path / "out" / "improvement_step.md").read_text()
+    assert "| Case 1, simultaneous, exploration band | 1 / 1 | 750 / 750 |" in text
+    lines = text.strip().splitlines()
+    assert lines[-2].startswith("On the development seeds, at 750 passes the best case with "
+                                "the exploration band (Case 1, simultaneous) closes 95.0%")
+    assert lines[-2].endswith("ahead of the model-based redesign (90.0%, +5.0 points).")
+    assert lines[-1].startswith("On the held-out seeds, at 750 passes")
+    assert lines[-1].endswith("behind the model-based redesign (90.0%, -5.0 points).")
+    csv = pd.read_csv(tmp_path / "out" / "improvement_step.csv")
+    assert csv.set.unique().tolist() == ["development", "held-out", "all"]
 
 
 def test_a_band_run_listed_as_the_paper_case_is_refused(tmp_path):
@@ -334,7 +528,7 @@ def test_the_improvement_step_table_needs_every_method(tmp_path):
     runs = [r for r in _step_runs(tmp_path, lambda m, s: [0.0, -1.0, -1.0, -1.0, -1.0, -1.0])
             if r[2] != "bootstrapped_band"]
     args = argparse.Namespace(run=[[str(s), str(f), m, str(d)] for s, f, m, d in runs])
-    args.out_dir, args.outputs = tmp_path / "out", []
+    args.out_dir, args.outputs, args.held_out = tmp_path / "out", [], []
     with pytest.raises(ValueError, match=r"no run of \['bootstrapped_band'\]"):
         step_table.run(args)
     assert not (tmp_path / "out").exists()

@@ -339,50 +339,112 @@ def test_case3_faster_holds_at_equal_cost(runs):
         metrics, runs["bootstrapped"].verification)})[1]
 
 
+def failing_claim_i(runs) -> dict[str, claims.Run]:
+    """``runs`` with Case 1's network error growing over each period: claim (i) fails."""
+    bad = dict(runs)
+    v = runs["simultaneous"].verification.copy()
+    v["network_q"] = v["actual_q"] + 0.3 * (v["step"] % 150) / 150
+    bad["simultaneous"] = claims.Run(runs["simultaneous"].metrics, v)
+    return bad
+
+
 @pytest.mark.parametrize("holding, seeds, verdict", [
     (0, 1, "no"), (1, 1, "yes"), (1, 2, "no"), (2, 3, "yes"), (5, 10, "no"), (6, 10, "yes")])
 def test_verdict_needs_more_than_half_of_the_seeds(runs, holding, seeds, verdict):
     """A claim holds if it holds in MORE than half of the seeds: exactly half is no."""
-    bad = dict(runs)
-    v = runs["simultaneous"].verification.copy()
-    v["network_q"] = v["actual_q"] + 0.3 * (v["step"] % 150) / 150
-    bad["simultaneous"] = claims.Run(runs["simultaneous"].metrics, v)
+    bad = failing_claim_i(runs)
     table, _ = claims.evaluate({s: runs if s < holding else bad for s in range(seeds)})
     row = table.set_index("claim").loc["i"]
-    assert (row.seeds_holding, row.seeds, row.verdict) == (holding, seeds, verdict)
+    assert (row.all_seeds_holding, row.all_seeds, row.all_verdict, row.verdict) == (
+        holding, seeds, verdict, verdict)
 
 
 def test_verdict_is_the_majority_of_seeds(runs):
-    bad = dict(runs)
-    v = runs["simultaneous"].verification.copy()
-    v["network_q"] = v["actual_q"] + 0.3 * (v["step"] % 150) / 150
-    bad["simultaneous"] = claims.Run(runs["simultaneous"].metrics, v)
+    bad = failing_claim_i(runs)
     table, per_seed = claims.evaluate({0: runs, 1: bad, 2: bad})
     row = table.set_index("claim").loc["i"]
-    assert (row.seeds_holding, row.seeds, row.verdict) == (1, 3, "no")
+    assert (row.all_seeds_holding, row.all_seeds, row.verdict) == (1, 3, "no")
     assert per_seed[per_seed.claim == "i"].holds.tolist() == [True, False, False]
     table, _ = claims.evaluate({0: runs, 1: runs, 2: bad})
     assert table.set_index("claim").loc["i"].verdict == "yes"
     assert "periods closer 10/15" in table.set_index("claim").loc["i"].value
 
 
-def test_claims_command_writes_the_tables(runs, tmp_path):
-    from mhd_repro.cli import main
+def test_a_verdict_that_differs_between_the_seed_sets_is_not_robust(runs):
+    """Claim (i) holds on both development seeds and on neither held-out one: yes on the
+    development set, no on the held-out set and on all four (2/4 is not more than half),
+    so the verdict is "not robust"; the other claims hold everywhere."""
+    bad = failing_claim_i(runs)
+    table, per_seed = claims.evaluate({0: runs, 1: runs, 2: bad, 3: bad}, held_out=[2, 3])
+    row = table.set_index("claim").loc["i"]
+    assert [(row[f"{s}_seeds_holding"], row[f"{s}_seeds"], row[f"{s}_verdict"])
+            for s in ("development", "held-out", "all")] == [(2, 2, "yes"), (0, 2, "no"),
+                                                             (2, 4, "no")]
+    assert row.verdict == "not robust"
+    assert (table.set_index("claim").drop(index="i").verdict == "yes").all()
+    assert per_seed[per_seed.claim == "i"]["set"].tolist() == ["development"] * 2 + [
+        "held-out"] * 2
+    # the same claims without held-out seeds: one set of four, and its verdict
+    table, per_seed = claims.evaluate({0: runs, 1: runs, 2: bad, 3: bad})
+    assert "held-out_verdict" not in table.columns
+    assert table.set_index("claim").loc["i"].verdict == "no"
+    assert set(per_seed["set"]) == {"development"}
+    with pytest.raises(ValueError, match=r"held-out seed\(s\) \[7\] have no run"):
+        claims.evaluate({0: runs, 1: runs}, held_out=[7])
 
+
+def write_runs(root, seeds: dict[int, dict[str, claims.Run]]) -> list[str]:
+    """Each seed's runs in the saved layout; their ``--run`` arguments."""
     args = []
-    for seed in (0, 1):
-        for case, run in runs.items():
-            out = tmp_path / f"seed{seed}" / case
+    for seed, cases in seeds.items():
+        for case, run in cases.items():
+            out = root / f"seed{seed}" / case
             out.mkdir(parents=True)
             (out / "metrics.json").write_text(json.dumps({**run.metrics, "seed": seed}))
             run.verification.to_csv(out / "verification.csv", index=False)
             args += ["--run", str(seed), "1.6", case, str(out)]
+    return args
+
+
+def test_claims_command_writes_the_tables(runs, tmp_path):
+    from mhd_repro.cli import main
+
+    args = write_runs(tmp_path, {0: runs, 1: runs})
     assert main(["claims", *args, "--exit-mach-target", "1.5", "--out-dir",
                  str(tmp_path / "tables"), "--output", f"per_seed={tmp_path / 'per_seed.csv'}"]) == 0
     table = pd.read_csv(tmp_path / "tables" / "claims.csv")
     assert table.claim.tolist() == ["i", "ii", "iii", "iv", "v", "vi", "vii"]
     assert (table.verdict == "yes").all()
     markdown = (tmp_path / "tables" / "claims.md").read_text()
-    assert markdown.count("\n") == 2 + 7 and "| 2/2 | yes |" in markdown
+    # without held-out seeds: one column of all the seeds, no development column
+    assert markdown.splitlines()[0].endswith("| all seeds where it holds | holds |")
+    assert "development" not in markdown
+    assert markdown.count("\n") == 2 + 7 and "| 2/2 (yes) | yes |" in markdown
     assert len({line.count("|") for line in markdown.splitlines()}) == 1   # no stray pipes
     assert len(pd.read_csv(tmp_path / "per_seed.csv")) == 7 * 2
+
+
+def test_claims_command_prints_a_verdict_differing_between_sets_as_not_robust(runs, tmp_path,
+                                                                              capsys):
+    from mhd_repro.cli import main
+
+    bad = failing_claim_i(runs)
+    args = write_runs(tmp_path, {0: runs, 1: runs, 2: bad, 3: bad})
+    out = tmp_path / "tables"
+    assert main(["claims", *args, "--held-out", "2", "3", "--exit-mach-target", "1.5",
+                 "--out-dir", str(out)]) == 0
+    table = pd.read_csv(out / "claims.csv").set_index("claim")
+    assert table.loc["i", ["development_verdict", "held-out_verdict", "all_verdict",
+                           "verdict"]].tolist() == ["yes", "no", "no", "not robust"]
+    lines = (out / "claims.md").read_text().splitlines()
+    assert lines[0].endswith("| development seeds where it holds | held-out seeds where it "
+                             "holds | all seeds where it holds | holds |")
+    assert lines[2].startswith("| (i) |")
+    assert lines[2].endswith("| 2/2 (yes) | 0/2 (no) | 2/4 (no) | not robust |")
+    assert lines[3].endswith("| 2/2 (yes) | 2/2 (yes) | 4/4 (yes) | yes |")
+    assert "not robust" in capsys.readouterr().out
+    # a held-out seed the run list lacks is refused with one clear line
+    assert main(["claims", *args, "--held-out", "2", "9", "--exit-mach-target", "1.5",
+                 "--out-dir", str(tmp_path / "refused")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "mhd-repro: error: held-out seed(s) [9] have no run among the seeds [0, 1, 2, 3]")

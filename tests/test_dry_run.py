@@ -1,10 +1,11 @@
-"""Which rules an edit of a module reruns, by dry runs of ``all baselines sweep`` in one
-temporary copy of the working tree whose every output is marked up to date (conftest.py's
-``touched_clone``: the committed results and figures as they are, placeholders for what
-is not committed, all recorded by ``snakemake --touch``). A dry run of the pristine copy
-has nothing to do; then, one module at a time, a comment line is appended (Snakemake sees
-code inputs by their checksum, so it must be a real edit), the dry run lists the rules it
-would run, and the file is put back as it was (content and mtime).
+"""Which rules an edit of a module or of one config entry reruns, by dry runs of ``all
+baselines sweep`` in one temporary copy of the working tree whose every output is marked
+up to date (conftest.py's ``touched_clone``: the committed results and figures as they
+are, placeholders for what is not committed, all recorded by ``snakemake --touch``). A dry
+run of the pristine copy has nothing to do; then, one module at a time, a comment line is
+appended (Snakemake sees code inputs by their checksum, so it must be a real edit), the
+dry run lists the rules it would run, and the file is put back as it was (content and
+mtime). A config entry is edited the same way (its rules track it as params).
 
 What each edit may rerun follows from the code inputs (``code_inputs.py``): a rule
 reruns when its stage module imports the edited one, transitively, and so does every
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import pytest
 import workflow_run
+from conftest import flown_seeds
 
 from mhd_repro.code_inputs import PACKAGE, imported_names, module_file
 
@@ -107,17 +109,22 @@ def explain(root: Path, module: str, jobs: dict[str, int], unexpected: set[str])
     return "\n".join(lines)
 
 
-def rerun_by_edit(root: Path, module: str) -> dict[str, int]:
-    """The jobs a dry run plans after a comment line is appended to src/mhd_repro/module;
-    the file is then restored, content and mtime, so the copy is pristine again."""
-    path = root / "src" / PACKAGE / module
+def planned_after_edit(root: Path, path: Path, edit) -> dict[str, int]:
+    """The jobs a dry run plans with ``path``'s bytes replaced by ``edit(bytes)``; the file
+    is then restored, content and mtime, so the copy is pristine again."""
     original, stat = path.read_bytes(), path.stat()
-    path.write_bytes(original + b"\n# edited\n")
+    path.write_bytes(edit(original))
     try:
         return planned(root)
     finally:
         path.write_bytes(original)
         os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+
+
+def rerun_by_edit(root: Path, module: str) -> dict[str, int]:
+    """The jobs a dry run plans after a comment line is appended to src/mhd_repro/module."""
+    return planned_after_edit(root, root / "src" / PACKAGE / module,
+                              lambda text: text + b"\n# edited\n")
 
 
 def test_editing_the_flight_reruns_only_online_and_later_rules(touched_clone):
@@ -156,3 +163,37 @@ def test_editing_table_one_reruns_only_the_tables(touched_clone):
     assert set(jobs) <= {"tables"}, explain(touched_clone, module, jobs,
                                             set(jobs) - {"tables"})
     assert "tables" in jobs, f"editing {module} must rerun tables: {jobs}"
+
+
+def rerun_by_config_edit(root: Path, old: str, new: str) -> dict[str, int]:
+    """The jobs a dry run plans after ``old`` (once in config/config.yaml) is replaced by
+    ``new`` (the rules track config entries as params)."""
+    path = root / "config" / "config.yaml"
+    assert path.read_text().count(old) == 1, f"{old!r} is not once in the config"
+    return planned_after_edit(root, path,
+                              lambda text: text.replace(old.encode(), new.encode()))
+
+
+def test_editing_one_cases_entry_reruns_that_cases_runs_and_their_readers(touched_clone):
+    """Case 1's ``step_limit`` is read by Case 1's runs alone (each case's stage reads its
+    own entry of ``online.cases``; common.smk's ``sections``): the edit plans Case 1's run
+    of every seed, with the paper's step and with the band, and the tables and figures that
+    read them; no run of Cases 2 and 3, no baseline, nothing before the on-line learning."""
+    import yaml
+
+    raw = yaml.safe_load((touched_clone / "config" / "config.yaml").read_text())
+    seeds = len(flown_seeds(raw))
+    main_factor = raw["actual_plant"]["recombination_factor"]
+    sweep = len(raw["sweep"]["seeds"]) * len(set(raw["sweep"]["recombination_factors"])
+                                             - {main_factor})
+    jobs = rerun_by_config_edit(touched_clone, "      step_limit: 0.2 ",
+                                "      step_limit: 0.25 ")
+    runs = {rule: jobs.get(rule, 0)
+            for rule in ("online", "seed_online", "band_online", "sweep_online")}
+    assert runs == {"online": 1, "seed_online": seeds - 1, "band_online": seeds,
+                    "sweep_online": sweep}, jobs
+    assert "baseline" not in jobs, jobs
+    assert not BEFORE_ONLINE & set(jobs), jobs
+    readers = {"seed_statistics", "claims", "figure_learning_curves", "baseline_table",
+               "improvement_step_table"}
+    assert readers <= set(jobs), jobs

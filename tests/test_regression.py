@@ -24,12 +24,15 @@ import pandas as pd
 import pytest
 import workflow_run
 
+pytestmark = pytest.mark.fresh_run
+
 CASES = ("simultaneous", "sequential", "bootstrapped")
 EXACT = {"atol": 0.0, "rtol": 0.0}
 STATISTICS = ["seeds", "mean", "sd", "min", "max", "main_seed", "pi_low", "pi_high"]
-"""Columns of results/tables/seeds.csv pinned per (stage, measure)."""
-BASELINES = ["seeds", "mean", "sd", "min", "max"]
-"""Columns of results/tables/baselines.csv pinned per (method, metric)."""
+"""Columns of results/tables/seeds.csv pinned per (seed set, stage, measure): the
+development seeds, the held-out ones and all."""
+BASELINES = ["seeds", "mean", "sd", "min", "max", "median"]
+"""Columns of results/tables/baselines.csv pinned per (seed set, method, metric)."""
 
 
 @pytest.fixture(scope="session")
@@ -77,14 +80,16 @@ def key_metrics(read) -> dict[str, dict[str, np.ndarray]]:
         out["gap"][f"{case}_gap_closed"] = [m["gap_closed"]]
     seeds = pd.read_csv(io.StringIO(read("results/tables/seeds.csv")))
     for row in seeds.itertuples():
-        out["seeds"][f"{row.stage}_{row.measure}"] = [getattr(row, c) for c in STATISTICS]
+        out["seeds"][f"{row.set}_{row.stage}_{row.measure}"] = [getattr(row, c)
+                                                                for c in STATISTICS]
     baselines = pd.read_csv(io.StringIO(read("results/tables/baselines.csv")))
     for row in baselines.itertuples():
-        out["baselines"][f"{row.method}_{row.metric}"] = [getattr(row, c) for c in BASELINES]
+        out["baselines"][f"{row.set}_{row.method}_{row.metric}"] = [getattr(row, c)
+                                                                    for c in BASELINES]
     step = pd.read_csv(io.StringIO(read("results/tables/improvement_step.csv")))
     for row in step.itertuples():
-        out["improvement_step"][f"{row.method}_{row.metric}"] = [getattr(row, c)
-                                                                 for c in BASELINES]
+        out["improvement_step"][f"{row.set}_{row.method}_{row.metric}"] = [
+            getattr(row, c) for c in BASELINES]
     return {group: {name: np.asarray(v, float) for name, v in values.items()}
             for group, values in out.items()}
 
@@ -159,8 +164,9 @@ def test_fresh_run_reproduces_the_committed_results(fresh):
         assert not off, f"{group}: committed vs fresh {off}"
 
 
-@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "baselines",
-                                   "claims", "improvement_step"])
+@pytest.mark.parametrize("table", ["results", "table1_cost_weights", "seeds", "paper_check",
+                                   "baselines", "baselines_ranking", "claims",
+                                   "improvement_step"])
 def test_fresh_tables_match_the_committed_ones(fresh, table):
     text = fresh.committed(f"results/tables/{table}.csv")
     if text is None:
@@ -175,8 +181,8 @@ def test_every_figure_and_table_is_built(fresh):
                  "fig8_case3_q", "fig9_case3_profiles", "offline_design", "plant_validation",
                  "learning_curves", "baselines", "improvement_step"]:
         assert (fresh.root / "figures" / f"{name}.png").stat().st_size > 20_000, name
-    for name in ["results", "table1_cost_weights", "seeds", "baselines", "claims",
-                 "improvement_step"]:
+    for name in ["results", "table1_cost_weights", "seeds", "paper_check", "baselines",
+                 "claims", "improvement_step"]:
         for ext in ("csv", "md"):
             assert (fresh.root / "results" / "tables" / f"{name}.{ext}").exists()
 

@@ -172,9 +172,9 @@ def test_tables_command(tmp_path):
         "results.csv", "results.md", "table1_cost_weights.csv", "table1_cost_weights.md"]
 
 
-@pytest.mark.parametrize("table", ["table1_cost_weights", "results", "seeds", "claims",
-                                   "baselines", "improvement_diagnosis", "improvement_step",
-                                   "model_errors"])
+@pytest.mark.parametrize("table", ["table1_cost_weights", "results", "seeds", "paper_check",
+                                   "claims", "baselines", "improvement_diagnosis",
+                                   "improvement_step", "model_errors"])
 def test_readme_embeds_the_committed_tables(table):
     # The README carries a copy of each Markdown table between markers; it must be the
     # committed one, so the README never shows numbers the results do not have.

@@ -30,9 +30,9 @@ rule baseline:
         passes=lookup(dpath="baselines/passes", within=config),
         config_file=CONFIG_FILE,
         outputs=output_options,
-        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
-        values=lambda wildcards: {name: instance_config(wildcards.seed, MAIN_FACTOR)[name]
-                                  for name in BASELINE_SECTIONS},
+        overrides=lambda wildcards: instance_overrides(wildcards.seed),
+        values=lambda wildcards: instance_sections("baselines.stage", wildcards.seed,
+                                                   cases=[]),
     resources:
         cpus_per_task=1, mem_mb=1500, runtime=10,   # measured: 3 s (spsa), 13 s (model_based)
     log:
@@ -63,8 +63,9 @@ use rule online as band_online with:
         flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/flight_log.csv",
         networks=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/networks.npz",
     params:
-        overrides=lambda wildcards: band_overrides(wildcards.seed),
-        values=lambda wildcards: band_sections(wildcards.seed),
+        overrides=lambda wildcards: instance_overrides(wildcards.seed, extra=NEW_STEP_ITEMS),
+        values=lambda wildcards: instance_sections("online.stage", wildcards.seed,
+                                                   extra=NEW_STEP_ITEMS, cases=[wildcards.case]),
     log:
         "logs/baselines/seed{seed}/{case}_band.log",
     benchmark:
@@ -83,8 +84,10 @@ rule baseline_table:
         csv=report("results/tables/baselines.csv", caption="../report/baselines_table.rst",
                    category="Tables"),
         markdown="results/tables/baselines.md",
+        ranking="results/tables/baselines_ranking.csv",
     params:
         runs=lambda wildcards: baseline_run_arguments(),
+        held_out=HELD_OUT,
         seeds=len(SEEDS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
         outputs=output_options,
@@ -92,8 +95,8 @@ rule baseline_table:
     log:
         "logs/baselines/table.log",
     shell:
-        "python -m mhd_repro baseline-table {params.runs} --exit-mach-target {params.target} "
-        "{params.outputs} > {log} 2>&1"
+        "python -m mhd_repro baseline-table {params.runs} {params.held_out} "
+        "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
 
 
 rule figure_baselines:
@@ -132,6 +135,7 @@ rule improvement_step_table:
         markdown="results/tables/improvement_step.md",
     params:
         runs=lambda wildcards: baseline_run_arguments(IMPROVEMENT_STEP_RUNS),
+        held_out=HELD_OUT,
         seeds=len(SEEDS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
         outputs=output_options,
@@ -139,7 +143,7 @@ rule improvement_step_table:
     log:
         "logs/baselines/improvement_step_table.log",
     shell:
-        "python -m mhd_repro improvement-step-table {params.runs} "
+        "python -m mhd_repro improvement-step-table {params.runs} {params.held_out} "
         "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
 
 

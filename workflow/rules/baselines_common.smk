@@ -1,8 +1,6 @@
 # Helpers of the baseline rules (workflow/rules/baselines.smk): the methods, where each
 # run writes, and the run list of the table and the figure.
 
-import shlex
-
 BASELINE_METHODS = ["model_based", "spsa"]      # src/mhd_repro/baselines/stage.py
 BASELINES_DIR = "results/baselines"
 # What a baseline run reads of the config (baselines/stage.py's CONFIG_SECTIONS).
@@ -11,8 +9,9 @@ BASELINE_SECTIONS = declared_sections("baselines.stage", src="src")
 # (src/mhd_repro/cases.py): the experiment's config with the config's `new_step` values
 # replaced in its `online` section (the improvement rule, optionally the schedules).
 NEW_STEP_METHODS = list(NEW_STEP)
-NEW_STEP_OVERRIDES = section_overrides(
+NEW_STEP_ITEMS = section_overrides(
     "online", config.get("new_step", {"improvement": {"rule": "exploration_band"}}))
+"""The override items of a new-step run (an instance's ``extra``, instances.smk)."""
 BAND_RUNS = [(s, MAIN_FACTOR, m) for s in SEEDS for m in NEW_STEP_METHODS]
 BASELINE_RUNS = (SEED_RUNS + BAND_RUNS
                  + [(s, MAIN_FACTOR, m) for s in SEEDS for m in BASELINE_METHODS])
@@ -29,30 +28,15 @@ def baseline_run_dir(seed, method):
     return seed_run_dir(seed, method)
 
 
-def band_config(seed):
-    """A new-step instance's config: the seed's at the experiment's model error, its
-    `online` section with `new_step` replaced (as the stage reads it, --set)."""
-    data = instance_config(seed, MAIN_FACTOR)
-    for item in NEW_STEP_OVERRIDES:
-        override(data, item)
-    return data
-
-
-def band_overrides(seed):
-    """The command-line options of a new-step instance (see band_config)."""
-    return " ".join([instance_overrides(seed, MAIN_FACTOR)]
-                    + [f"--set {shlex.quote(item)}" for item in NEW_STEP_OVERRIDES])
-
-
-def band_sections(seed):
-    """The config sections the on-line rule tracks, as a new-step instance reads them."""
-    data = band_config(seed)
-    return {name: data[name] for name in rules.online.params.values}
+def method_items(method):
+    """The override items a method's runs add to their seed's instance: the new step's
+    for a case flown with it (``simultaneous_band``, ...), none otherwise."""
+    return NEW_STEP_ITEMS if method in NEW_STEP_METHODS else []
 
 
 # A `new_step` that names a key `online` lacks, or gives a bad value, fails here, once,
 # with the key named, before any job runs.
-from_mapping(band_config(MAIN_SEED))
+from_mapping(instance_config(MAIN_SEED, extra=NEW_STEP_ITEMS))
 
 
 def baseline_run_arguments(runs=BASELINE_RUNS):

@@ -43,10 +43,23 @@ def output_options(wildcards, output):
     return " ".join(f"--output {name}={path}" for name, path in output.items())
 
 
-def sections(entry):
+def sections(entry, data=None, cases=None):
     """The config sections stage module `entry` declares it reads (its CONFIG_SECTIONS,
     read statically like the code inputs), as a params mapping: a changed value there
     reruns the rule. tests/test_config_sections.py runs every stage and fails if one reads
-    a section it does not declare."""
-    return {name: lookup(dpath=name, within=config)
-            for name in declared_sections(entry, src="src")}
+    a section it does not declare.
+
+    ``data``: the config they are taken from (an instance's, instances.smk; the
+    experiment's by default). ``cases``: the on-line cases whose entries of `online.cases`
+    the stage reads (a case's run reads its own alone; the baselines read none); the
+    tracked `online` section then holds those entries only, so that an edit of one case's
+    entry reruns that case's runs and what reads them, not the other cases'
+    (tests/test_dry_run.py checks the plan). None: the whole section.
+    """
+    data = config if data is None else data
+    values = {name: data[name] for name in declared_sections(entry, src="src")}
+    if cases is not None and "online" in values:
+        online = dict(values["online"])
+        online["cases"] = {case: online["cases"][case] for case in cases}
+        values["online"] = online
+    return values

@@ -21,8 +21,9 @@ rule diagnose:
     params:
         config_file=CONFIG_FILE,
         outputs=output_options,
-        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
-        values=lambda wildcards: instance_sections("online", wildcards.seed, MAIN_FACTOR),
+        overrides=lambda wildcards: instance_overrides(wildcards.seed),
+        values=lambda wildcards: instance_sections("online.diagnosis", wildcards.seed,
+                                                   cases=[wildcards.case]),
     resources:
         cpus_per_task=1, mem_mb=1500, runtime=20,   # measured: 10-40 s, as the case's own run
     log:
@@ -40,12 +41,12 @@ rule diagnosis_table:
         "Improvement diagnosis table over {params.seeds} seeds and the three cases"
     input:
         code=code("analysis.diagnosis"),
-        files=[diagnosis_file(s, c) for s in SEEDS for c in CASE_KEYS],
+        files=[diagnosis_file(s, c) for s in DEVELOPMENT_SEEDS for c in CASE_KEYS],
     output:
         csv="results/tables/improvement_diagnosis.csv",
         markdown="results/tables/improvement_diagnosis.md",
     params:
-        seeds=len(SEEDS),
+        seeds=len(DEVELOPMENT_SEEDS),
         outputs=output_options,
     localrule: True
     log:
@@ -64,7 +65,7 @@ rule figure_diagnosis:
         report("figures/improvement_diagnosis.png", caption="../report/improvement_diagnosis.rst",
                category="On-line learning", subcategory="Improvement diagnosis"),
     params:
-        seeds=len(SEEDS),
+        seeds=len(DEVELOPMENT_SEEDS),
         exploration=lookup(dpath="exploration", within=config),
     localrule: True
     log:

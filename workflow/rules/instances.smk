@@ -3,6 +3,7 @@
 # apart from the rules, as `snakemake --lint` asks.
 
 import copy
+import shlex
 
 
 def factor_label(factor):
@@ -12,8 +13,20 @@ def factor_label(factor):
 
 MAIN_SEED = int(config["seed"])
 MAIN_FACTOR = factor_label(config["actual_plant"]["recombination_factor"])
-# The main run's seed is always one of the seeds: its statistics report it.
-SEEDS = sorted({int(s) for s in config.get("seeds", [MAIN_SEED])} | {MAIN_SEED})
+# The seeds every over-seed table reports, in two sets (analysis/seed_sets.py): the
+# development seeds, on which every setting was chosen (the main run's seed is always
+# one), and the held-out seeds, on which none may be.
+DEVELOPMENT_SEEDS = sorted({int(s) for s in config.get("seeds", [MAIN_SEED])} | {MAIN_SEED})
+HELD_OUT_SEEDS = sorted(int(s) for s in config.get("held_out_seeds", []))
+if set(HELD_OUT_SEEDS) & set(DEVELOPMENT_SEEDS):
+    raise ValueError(
+        f"held_out_seeds {sorted(set(HELD_OUT_SEEDS) & set(DEVELOPMENT_SEEDS))} are also "
+        f"development seeds (seeds, or the main run's seed {MAIN_SEED}): a held-out seed "
+        "must be one no setting was chosen on")
+SEEDS = DEVELOPMENT_SEEDS + HELD_OUT_SEEDS
+"""Every seed whose chain `all` flies: the development seeds, then the held-out ones."""
+HELD_OUT = " ".join(["--held-out", *map(str, HELD_OUT_SEEDS)]) if HELD_OUT_SEEDS else ""
+"""The over-seed stages' option naming the held-out seeds of their run list."""
 SEEDS_DIR = "results/seeds"
 SWEEP_DIR = "results/sweeps"
 
@@ -23,33 +36,37 @@ wildcard_constraints:
     factor=r"\d+(\.\d+)?",
 
 
-def instance_config(seed, factor):
-    """The experiment's config with the seed and the actual plant's model error replaced:
-    what an instance's stages read (the main config file with instance_overrides)."""
+# An instance of the experiment: a seed, a model error (the recombination factor) and
+# optionally more `KEY=VALUE` items of config.override (the new step's `online` values,
+# a model-error family's `actual_plant` ones). Its stages read the experiment's config
+# file with the items set on the command line (--set): no config file per instance is
+# written, so nothing is written while the workflow is read and an edit of the config
+# reaches every instance in the same invocation. These four functions are the one way
+# an instance is made; each rule file only says which items its instances add.
+def instance_items(seed, factor=MAIN_FACTOR, extra=()):
+    """The override items of instance (seed, factor) with ``extra`` after them."""
+    return [f"seed={int(seed)}", f"actual_plant.recombination_factor={float(factor)!r}",
+            *extra]
+
+
+def instance_config(seed, factor=MAIN_FACTOR, extra=()):
+    """The instance's config, as its stages read it: the experiment's with the items."""
     data = copy.deepcopy(config)
-    data["seed"] = int(seed)
-    data["actual_plant"]["recombination_factor"] = float(factor)
+    for item in instance_items(seed, factor, extra):
+        override(data, item)
     return data
 
 
-def instance_overrides(seed, factor):
-    """The command-line options that make a stage read the experiment's config file as
-    instance (seed, factor): no config file per instance is written, so nothing is
-    written while the workflow is read and an edit of the config reaches every instance
-    in the same invocation."""
-    return (f"--set seed={int(seed)} "
-            f"--set actual_plant.recombination_factor={float(factor)!r}")
+def instance_overrides(seed, factor=MAIN_FACTOR, extra=()):
+    """The instance's command-line options, ``--set ITEM`` each."""
+    return " ".join(f"--set {shlex.quote(item)}" for item in instance_items(seed, factor, extra))
 
 
-def instance_sections(rule, seed, factor):
-    """The config sections `rule` tracks as params, taken from the instance's config.
-
-    The main rules list their sections in `params.values`; reusing those names keeps the
-    instances' rerun triggers those of the main DAG.
-    """
-    names = getattr(rules, rule).params.values
-    data = instance_config(seed, factor)
-    return {name: data[name] for name in names}
+def instance_sections(entry, seed, factor=MAIN_FACTOR, extra=(), cases=None):
+    """The config sections stage module ``entry`` reads (common.smk's ``sections``, with
+    its ``cases``), taken from the instance's config: the instances' rerun triggers are
+    those of the main DAG."""
+    return sections(entry, instance_config(seed, factor, extra), cases)
 
 
 def inherited_input(rule, **replace):

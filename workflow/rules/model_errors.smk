@@ -30,8 +30,9 @@ use rule online as model_error_online with:
         flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/flight_log.csv",
         networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}/networks.npz",
     params:
-        overrides=lambda w: family_overrides(w.seed, w.family, w.case),
-        values=lambda w: family_sections("online", w.seed, w.family, w.case),
+        overrides=lambda w: instance_overrides(w.seed, extra=family_items(w.family, w.case)),
+        values=lambda w: instance_sections("online.stage", w.seed,
+                                           extra=family_items(w.family, w.case), cases=[w.case]),
     log:
         "logs/model_errors/{family}/seed{seed}/{case}.log",
     benchmark:
@@ -48,8 +49,11 @@ use rule model_error_online as model_error_band with:
         flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/flight_log.csv",
         networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/networks.npz",
     params:
-        overrides=lambda w: family_overrides(w.seed, w.family, f"{w.case}_band"),
-        values=lambda w: family_sections("online", w.seed, w.family, f"{w.case}_band"),
+        overrides=lambda w: instance_overrides(
+            w.seed, extra=family_items(w.family, f"{w.case}_band")),
+        values=lambda w: instance_sections("online.stage", w.seed,
+                                           extra=family_items(w.family, f"{w.case}_band"),
+                                           cases=[w.case]),
     log:
         "logs/model_errors/{family}/seed{seed}/{case}_band.log",
     benchmark:
@@ -69,9 +73,10 @@ use rule baseline as model_error_baseline with:
         flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/flight_log.csv",
         networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{method}}/networks.npz",
     params:
-        overrides=lambda w: family_overrides(w.seed, w.family, w.method),
-        values=lambda w: {name: family_config(w.seed, w.family, w.method)[name]
-                          for name in BASELINE_SECTIONS},
+        overrides=lambda w: instance_overrides(w.seed, extra=family_items(w.family, w.method)),
+        values=lambda w: instance_sections("baselines.stage", w.seed,
+                                           extra=family_items(w.family, w.method),
+                                           cases=[]),
     log:
         "logs/model_errors/{family}/seed{seed}/{method}.log",
     benchmark:
@@ -96,9 +101,8 @@ rule model_error_sac:
         config_file=CONFIG_FILE,
         passes=SAC["passes"],
         every=SAC["evaluate_every"],
-        overrides=lambda w: instance_overrides(w.seed, MAIN_FACTOR),
-        values=lambda w: {name: instance_config(w.seed, MAIN_FACTOR)[name]
-                          for name in declared_sections("baselines.sac", src="src")},
+        overrides=lambda w: instance_overrides(w.seed),
+        values=lambda w: instance_sections("baselines.sac", w.seed, cases=[]),
         outputs=output_options,
     resources:
         cpus_per_task=1, mem_mb=2000, runtime=30,
@@ -125,8 +129,10 @@ rule model_error_table:
         csv=report("results/tables/model_errors.csv", caption="../report/model_errors_table.rst",
                    category="Tables"),
         markdown="results/tables/model_errors.md",
+        ranking="results/tables/model_errors_ranking.csv",
     params:
         runs=lambda wildcards: model_error_run_arguments(),
+        held_out=HELD_OUT,
         seeds=len(SEEDS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
         outputs=output_options,
@@ -134,7 +140,7 @@ rule model_error_table:
     log:
         "logs/model_errors/table.log",
     shell:
-        "python -m mhd_repro model-error-table {params.runs} "
+        "python -m mhd_repro model-error-table {params.runs} {params.held_out} "
         "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
 
 

@@ -18,31 +18,11 @@ MODEL_ERROR_RUNS = ([(s, family, m) for family in FAMILIES for s in SEEDS
 and `baselines`, and SAC's."""
 
 
-def family_items(family):
-    """The `--set actual_plant.KEY=VALUE` items of a family (config.section_overrides)."""
-    return section_overrides("actual_plant", FAMILIES[family])
-
-
-def family_config(seed, family, method):
-    """A family instance's config: the seed's (or its new-step run's) at the experiment's
-    model error, with the family's actual_plant values replaced."""
-    data = band_config(seed) if method in NEW_STEP_METHODS else instance_config(seed, MAIN_FACTOR)
-    for item in family_items(family):
-        override(data, item)
-    return data
-
-
-def family_overrides(seed, family, method):
-    """The command-line options of a family instance (see family_config)."""
-    base = (band_overrides(seed) if method in NEW_STEP_METHODS
-            else instance_overrides(seed, MAIN_FACTOR))
-    return " ".join([base] + [f"--set {shlex.quote(item)}" for item in family_items(family)])
-
-
-def family_sections(rule, seed, family, method):
-    """The config sections `rule` tracks, as a family instance reads them."""
-    data = family_config(seed, family, method)
-    return {name: data[name] for name in getattr(rules, rule).params.values}
+def family_items(family, method):
+    """The override items of a family's run of ``method``: the method's (the new step's,
+    baselines_common.smk) then the family's `actual_plant` values
+    (config.section_overrides)."""
+    return method_items(method) + section_overrides("actual_plant", FAMILIES[family])
 
 
 def family_end_factor(family):
@@ -80,6 +60,7 @@ def model_error_run_arguments():
 FAMILY_CONFIGS = {}
 for _family in FAMILIES:
     try:
-        FAMILY_CONFIGS[_family] = from_mapping(family_config(MAIN_SEED, _family, CASE_KEYS[0]))
+        FAMILY_CONFIGS[_family] = from_mapping(
+            instance_config(MAIN_SEED, extra=family_items(_family, CASE_KEYS[0])))
     except ValueError as err:
         raise ValueError(f"model_errors.{_family}: {err}") from None

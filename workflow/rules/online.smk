@@ -25,7 +25,7 @@ rule online:
         config_file=CONFIG_FILE,
         overrides="",      # an instance's --set seed=... (seeds.smk, sweeps.smk)
         outputs=output_options,
-        values=sections("online.stage"),
+        values=lambda wildcards: sections("online.stage", cases=[wildcards.case]),
     resources:
         cpus_per_task=1, mem_mb=1500, runtime=20,   # measured: 0.6 GB, 10-35 s
     log:

@@ -23,9 +23,8 @@ use rule offline_design as seed_offline_design with:
         design=f"{SEEDS_DIR}/seed{{seed}}/offline/design.npz",
         metrics=f"{SEEDS_DIR}/seed{{seed}}/offline/design_metrics.json",
     params:
-        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
-        values=lambda wildcards: instance_sections("offline_design", wildcards.seed,
-                                                   MAIN_FACTOR),
+        overrides=lambda wildcards: instance_overrides(wildcards.seed),
+        values=lambda wildcards: instance_sections("design.offline", wildcards.seed),
     log:
         "logs/seeds/seed{seed}/offline_design.log",
     benchmark:
@@ -41,8 +40,8 @@ use rule q_init as seed_q_init with:
         q_networks=f"{SEEDS_DIR}/seed{{seed}}/offline/q_networks.npz",
         metrics=f"{SEEDS_DIR}/seed{{seed}}/offline/qinit_metrics.json",
     params:
-        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
-        values=lambda wildcards: instance_sections("q_init", wildcards.seed, MAIN_FACTOR),
+        overrides=lambda wildcards: instance_overrides(wildcards.seed),
+        values=lambda wildcards: instance_sections("design.qinit", wildcards.seed),
     log:
         "logs/seeds/seed{seed}/q_init.log",
     benchmark:
@@ -61,8 +60,9 @@ use rule online as seed_online with:
         flight_log=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/flight_log.csv",
         networks=f"{SEEDS_DIR}/seed{{seed}}/online/{{case}}/networks.npz",
     params:
-        overrides=lambda wildcards: instance_overrides(wildcards.seed, MAIN_FACTOR),
-        values=lambda wildcards: instance_sections("online", wildcards.seed, MAIN_FACTOR),
+        overrides=lambda wildcards: instance_overrides(wildcards.seed),
+        values=lambda wildcards: instance_sections("online.stage", wildcards.seed,
+                                                   cases=[wildcards.case]),
     log:
         "logs/seeds/seed{seed}/{case}.log",
     benchmark:
@@ -75,8 +75,8 @@ SEED_RUNS = [(s, MAIN_FACTOR, c) for s in SEEDS for c in CASE_KEYS]
 
 rule seed_statistics:
     message:
-        "Seed statistics: the results table over {params.seeds} seeds, with the 95% "
-        "prediction interval of one run against the paper's values"
+        "Seed statistics: the results table over {params.seeds} seeds (development and "
+        "held-out), with the 95% prediction interval of one run against the paper's values"
     input:
         code=code("analysis.seeds"),
         metrics=[f"{seed_run_dir(s, c)}/metrics.json" for s, _, c in SEED_RUNS],
@@ -85,8 +85,12 @@ rule seed_statistics:
         csv=report("results/tables/seeds.csv", caption="../report/seeds_table.rst",
                    category="Tables"),
         markdown="results/tables/seeds.md",
+        paper_check_csv=report("results/tables/paper_check.csv",
+                               caption="../report/paper_check_table.rst", category="Tables"),
+        paper_check_markdown="results/tables/paper_check.md",
     params:
         runs=lambda wildcards: run_arguments(SEED_RUNS),
+        held_out=HELD_OUT,
         seeds=len(SEEDS),
         main_seed=MAIN_SEED,
         target=lookup(dpath="cost/exit_mach_target", within=config),
@@ -95,8 +99,9 @@ rule seed_statistics:
     log:
         "logs/seeds/statistics.log",
     shell:
-        "python -m mhd_repro seed-statistics {params.runs} --exit-mach-target {params.target} "
-        "--main-seed {params.main_seed} {params.outputs} > {log} 2>&1"
+        "python -m mhd_repro seed-statistics {params.runs} {params.held_out} "
+        "--exit-mach-target {params.target} --main-seed {params.main_seed} {params.outputs} "
+        "> {log} 2>&1"
 
 
 rule figure_learning_curves:
@@ -135,6 +140,7 @@ rule claims:
         per_seed=f"{SEEDS_DIR}/claims_per_seed.csv",
     params:
         runs=lambda wildcards: run_arguments(SEED_RUNS),
+        held_out=HELD_OUT,
         seeds=len(SEEDS),
         target=lookup(dpath="cost/exit_mach_target", within=config),
         outputs=output_options,
@@ -142,5 +148,5 @@ rule claims:
     log:
         "logs/seeds/claims.log",
     shell:
-        "python -m mhd_repro claims {params.runs} --exit-mach-target {params.target} "
-        "{params.outputs} > {log} 2>&1"
+        "python -m mhd_repro claims {params.runs} {params.held_out} "
+        "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"

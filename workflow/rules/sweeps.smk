@@ -33,7 +33,7 @@ use rule optimum as sweep_optimum with:
         currents=f"{SWEEP_DIR}/beta{{factor}}/optimum/optimum_currents.csv",
     params:
         overrides=lambda wildcards: instance_overrides(MAIN_SEED, wildcards.factor),
-        values=lambda wildcards: instance_sections("optimum", MAIN_SEED, wildcards.factor),
+        values=lambda wildcards: instance_sections("design.optimum", MAIN_SEED, wildcards.factor),
     log:
         "logs/sweeps/beta{factor}/optimum.log",
     benchmark:
@@ -56,7 +56,8 @@ use rule online as sweep_online with:
         networks=f"{SWEEP_DIR}/seed{{seed}}_beta{{factor}}/online/{{case}}/networks.npz",
     params:
         overrides=lambda wildcards: instance_overrides(wildcards.seed, wildcards.factor),
-        values=lambda wildcards: instance_sections("online", wildcards.seed, wildcards.factor),
+        values=lambda wildcards: instance_sections("online.stage", wildcards.seed,
+                                                   wildcards.factor, cases=[wildcards.case]),
     log:
         "logs/sweeps/seed{seed}_beta{factor}/{case}.log",
     benchmark:

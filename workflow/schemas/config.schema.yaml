@@ -10,6 +10,7 @@ required: [seed, channel, gas, plasma, limits, actual_plant, cost, envelope, ver
 properties:
   seed: {type: integer, minimum: 0}
   seeds: {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
+  held_out_seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
   channel:
     type: object
     additionalProperties: false

@@ -4,8 +4,11 @@ Each claim is a statement the paper makes about its Figs. 4-9. Here it becomes a
 computed from every seed's ``verification.csv`` (actual and network average Q per sensor
 every 30 steps, Eq. 19) and ``metrics.json`` (improvements, learning curve, report-point
 profiles), a rule saying when it holds in one seed, and a verdict over the seeds: the
-claim holds if it holds in more than half of them. Nothing is typed in: a claim that
-fails says so, with the measured values.
+claim holds if it holds in more than half of them. The verdict is given on each seed set
+(:mod:`mhd_repro.analysis.seed_sets`: the development seeds, the held-out seeds, all) and
+reported as the one they share, or "not robust" where they differ
+(:func:`mhd_repro.analysis.verdicts.agreement`). Nothing is typed in: a claim that fails
+says so, with the measured values.
 
 Conventions: "error" is abs(network - actual) average Q at one verification. A verification
 at an improvement's step sees the improved policy (it runs at the start of that step).
@@ -15,6 +18,7 @@ A sensor is *frozen* (Cases 2, 3) from its last improvement to the end of the ru
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -24,8 +28,10 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import CASE_KEYS
+from . import seed_sets
 from .markdown import to_markdown
 from .runs import add_run_arguments, parse_runs, read_metrics, report_point
+from .verdicts import agreement
 
 TRACKING_LIMIT = 0.1
 """Largest frozen-phase error (cost units) that still counts as tracking (issue 10)."""
@@ -250,21 +256,40 @@ CLAIMS = [
 """The claims of Sec. VI, in the paper's order."""
 
 
-def evaluate(runs: dict[int, dict[str, Run]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+def evaluate(runs: dict[int, dict[str, Run]], held_out: Iterable[int] = ()
+             ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(claims table, per-seed table): each claim's measures and verdict over seeds.
 
-    The per-seed table has one row per (claim, seed): its numbers and whether it holds.
-    The claims table has one row per claim: the numbers averaged over seeds (a
-    :class:`Count` summed), the share of seeds where it holds, and the verdict (more than
-    half).
+    Parameters
+    ----------
+    runs : dict
+        seed -> case -> Run (:func:`read_runs`).
+    held_out : iterable of int
+        The held-out seeds among ``runs`` (:func:`mhd_repro.analysis.seed_sets.split`);
+        the others are development seeds.
+
+    Returns
+    -------
+    claims : DataFrame
+        One row per claim: claim, figure, paper, measure, value (the numbers averaged
+        over all the seeds, a :class:`Count` summed); for each seed set (``{set}``:
+        ``development``, ``held-out``, ``all``, those with seeds) ``{set}_seeds_holding``,
+        ``{set}_seeds`` and ``{set}_verdict`` ("yes" if it holds in more than half of the
+        set's seeds, else "no"); and verdict: the sets' common one, or "not robust".
+    per_seed : DataFrame
+        One row per (claim, seed): claim, seed, set (development or held-out), holds and
+        the claim's numbers (``value: {name}``).
     """
+    sets = seed_sets.split(runs, held_out)
     report = report_point(run.metrics for cases in runs.values() for run in cases.values())
     per_seed = []
     for claim in CLAIMS:
         for seed in sorted(runs):
             numbers, holds = claim.compute(runs[seed])
-            per_seed.append({"claim": claim.key, "seed": seed, "holds": holds, **{
-                f"value: {name}": value for name, value in numbers.items()}})
+            per_seed.append({"claim": claim.key, "seed": seed, "set": seed_sets.HELD_OUT
+                             if seed in sets.get(seed_sets.HELD_OUT, []) else
+                             seed_sets.DEVELOPMENT, "holds": holds,
+                             **{f"value: {name}": value for name, value in numbers.items()}})
     per_seed = pd.DataFrame(per_seed)
     rows = []
     for claim in CLAIMS:
@@ -277,19 +302,35 @@ def evaluate(runs: dict[int, dict[str, Run]]) -> tuple[pd.DataFrame, pd.DataFram
                 values.append(f"{name} {sum(cells, Count(0, 0))}")
             else:
                 values.append(f"{name} {cells.mean():.3g}")
-        held = int(part.holds.sum())
-        rows.append({"claim": claim.key, "figure": claim.figure, "paper": claim.paper,
-                     "measure": claim.measure.format(report_point=report),
-                     "value": "; ".join(values), "seeds_holding": held, "seeds": len(part),
-                     "share": held / len(part), "verdict": "yes" if held > len(part) / 2
-                     else "no"})
+        row = {"claim": claim.key, "figure": claim.figure, "paper": claim.paper,
+               "measure": claim.measure.format(report_point=report),
+               "value": "; ".join(values)}
+        verdicts = {}
+        for name, members in sets.items():
+            held = int(part[part.seed.isin(members)].holds.sum())
+            verdicts[name] = "yes" if held > len(members) / 2 else "no"
+            row |= {f"{name}_seeds_holding": held, f"{name}_seeds": len(members),
+                    f"{name}_verdict": verdicts[name]}
+        rows.append({**row, "verdict": agreement(verdicts)})
     return pd.DataFrame(rows), per_seed
 
 
-README_COLUMNS = {"claim": ("claim", "({})"), "figure": ("figure", "{}"),
-                  "paper": ("the paper's words", "\"{}\""), "measure": ("measure", "{}"),
-                  "value": ("value, mean over seeds", "{}"),
-                  "holds": ("seeds where it holds", "{}"), "verdict": ("holds", "{}")}
+def readme_table(claims: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, tuple[str, str]]]:
+    """``claims`` as printed in ``claims.md``, and its headers: per seed set
+    :func:`.seed_sets.shown` shows (only all the seeds when none is held out), the seeds
+    where a claim holds and that set's verdict ("6/10 (yes)"); then the verdict over the
+    sets (yes, no or not robust)."""
+    shown = seed_sets.shown(s for s in seed_sets.SETS if f"{s}_seeds" in claims.columns)
+    table = claims.assign(**{f"{name} holds": [
+        f"{h}/{n} ({v})" for h, n, v in zip(claims[f"{name}_seeds_holding"],
+                                            claims[f"{name}_seeds"],
+                                            claims[f"{name}_verdict"])] for name in shown})
+    columns = {"claim": ("claim", "({})"), "figure": ("figure", "{}"),
+               "paper": ("the paper's words", "\"{}\""), "measure": ("measure", "{}"),
+               "value": ("value, mean over all seeds", "{}"),
+               **{f"{name} holds": (f"{name} seeds where it holds", "{}") for name in shown},
+               "verdict": ("holds", "{}")}
+    return table, columns
 
 
 OUTPUTS = {"csv": "claims.csv", "markdown": "claims.md", "per_seed": "claims_per_seed.csv"}
@@ -302,18 +343,18 @@ def write_tables(claims: pd.DataFrame, per_seed: pd.DataFrame, paths: dict[str, 
     (:data:`OUTPUTS`' names)."""
     claims.to_csv(paths["csv"], index=False)
     per_seed.to_csv(paths["per_seed"], index=False)
-    shown = claims.assign(holds=[f"{h}/{n}" for h, n in zip(claims.seeds_holding, claims.seeds)])
-    paths["markdown"].write_text(to_markdown(shown, README_COLUMNS))
+    paths["markdown"].write_text(to_markdown(*readme_table(claims)))
     return paths
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
+    seed_sets.add_arguments(parser)
     outputs.add_arguments(parser, OUTPUTS, None)
 
 
 def run(args) -> int:
-    claims, per_seed = evaluate(read_runs(parse_runs(args)))
+    claims, per_seed = evaluate(read_runs(parse_runs(args)), args.held_out)
     paths = write_tables(claims, per_seed, outputs.paths(args, OUTPUTS))
     print("claims -> " + ", ".join(map(str, paths.values())))
     print(paths["markdown"].read_text())

@@ -17,8 +17,14 @@ reach. The table says, per case and step, over the seeds:
 And, from the model-based redesign's runs (``baselines/``), whether the best new-step case
 is ahead of it at 750 passes on the seed mean: the line under the table.
 
-Outputs: ``runs.csv`` (one row per run), ``improvement_step.csv`` (long: method, metric,
-seeds, mean, sd, min, max) and ``improvement_step.md`` (the README's table and line).
+Every statistic and that line are given per seed set (the development seeds, the held-out
+seeds given as ``--held-out``, and, in the CSV, all of them:
+:mod:`mhd_repro.analysis.seed_sets`).
+
+Outputs: ``runs.csv`` (one row per run, with its set), ``improvement_step.csv`` (long:
+set, method, metric, seeds, mean, sd, median, min, max) and ``improvement_step.md`` (the
+README's table, the development and the held-out seeds side by side, and a line per set
+shown).
 """
 
 from __future__ import annotations
@@ -30,7 +36,9 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import CASE_KEYS, CASES, NEW_STEP, gap_closed, method_label
-from .baselines import at, over_seeds
+from . import seed_sets
+from .baselines import (SET_NAMES, at, over_seeds, per_set, sets_note, shown_sets, side_by_side,
+                        with_sets)
 from .markdown import to_markdown
 from .runs import Listed, add_run_arguments, parse_runs, read_metrics
 
@@ -63,53 +71,67 @@ def read_run(seed: int, method: str, run_dir) -> dict:
 
 
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
-    """Long table: method, metric, seeds, mean, sd (sample), min, max."""
-    return over_seeds(runs, METHODS, METRICS)
+    """Long table: set, method, metric, seeds, mean, sd (sample), median, min, max;
+    ``runs`` with their sets (:func:`~mhd_repro.analysis.baselines.with_sets`)."""
+    return per_set(runs, lambda part: over_seeds(part, METHODS, METRICS))
 
 
 def verdict(summary: pd.DataFrame) -> str:
-    """The line under the table: the best new-step case at 750 passes against the
-    reference on the seed mean, ahead, level (within 0.5 points) or behind."""
-    at750 = summary[summary.metric == "gap_closed_750"].set_index("method")["mean"]
-    band = at750[[m for m in at750.index if m in NEW_STEP]]
-    if band.empty or REFERENCE not in at750:
-        return ""
-    best = band.idxmax()
-    diff = band[best] - at750[REFERENCE]
-    word = "level with" if abs(diff) < 0.005 else ("ahead of" if diff > 0 else "behind")
-    return (f"At {BUDGET} passes the best case with the exploration band "
-            f"({CASES[NEW_STEP[best]].label}) closes {band[best]:.1%} of the gap on the seed "
-            f"mean: {word} the {method_label(REFERENCE)} ({at750[REFERENCE]:.1%}, "
-            f"{diff * 100:+.1f} points).\n")
+    """The line under the table, for each set shown
+    (:func:`~mhd_repro.analysis.baselines.shown_sets`; named when there are two): the
+    best new-step case at 750 passes against the reference on the seed mean, ahead, level
+    (within 0.5 points) or behind."""
+    shown = shown_sets(summary)
+    lines = []
+    for name in shown:
+        at750 = summary[(summary.set == name) & (summary.metric == "gap_closed_750")
+                        ].set_index("method")["mean"]
+        band = at750[[m for m in at750.index if m in NEW_STEP]]
+        if band.empty or REFERENCE not in at750:
+            continue
+        best = band.idxmax()
+        diff = band[best] - at750[REFERENCE]
+        word = "level with" if abs(diff) < 0.005 else ("ahead of" if diff > 0 else "behind")
+        where = f"On {SET_NAMES[name]}, at" if len(shown) > 1 else "At"
+        lines.append(f"{where} {BUDGET} passes the best case with the exploration band "
+                     f"({CASES[NEW_STEP[best]].label}) closes {band[best]:.1%} of the gap on "
+                     f"the seed mean: {word} the {method_label(REFERENCE)} "
+                     f"({at750[REFERENCE]:.1%}, {diff * 100:+.1f} points).\n")
+    return "".join(lines)
 
 
-def markdown(summary: pd.DataFrame) -> str:
-    """``improvement_step.md``: a row per case and step, then :func:`verdict`."""
-    wide = []
-    for method, part in summary.groupby("method", sort=False):
-        r = part.set_index("metric")
+def markdown(summary: pd.DataFrame, sets: dict[str, list[int]]) -> str:
+    """``improvement_step.md``: a row per case and step, the development and the held-out
+    seeds side by side, then which seeds those are (``sets``: set -> its seeds) and
+    :func:`verdict`."""
+    def cells(r: pd.DataFrame) -> dict[str, str]:
         end, exit_mach = r.loc["gap_closed_end"], r.loc["exit_mach_end"]
-        row = {"method": method_label(method), "seeds": int(r.seeds.iloc[0]),
+        row = {"seeds": f"{int(r.seeds.iloc[0])}",
                "passes": f"{r.loc['passes', 'mean']:.0f}",
                "end": f"{end['mean']:.1%} ± {end.sd:.1%}", "worst": f"{end['min']:.1%}",
                "at750": f"{r.loc['gap_closed_750', 'mean']:.1%}",
-               "exit": f"{exit_mach['mean']:.3f} ± {exit_mach.sd:.3f}"}
+               "exit": f"{exit_mach['mean']:.3f} ± {exit_mach.sd:.3f}", "kept": "-"}
         if "improvements" in r.index:
             total = r.loc["improvements", "mean"] * r.loc["improvements", "seeds"]
             kept = r.loc["improvements_not_worse", "mean"] * r.loc["improvements", "seeds"]
             row["kept"] = f"{kept:.0f} of {total:.0f} ({kept / total:.0%})"
-        wide.append(row)
+        return row
+
+    wide = [{"method": method_label(method), **side_by_side(summary, {"method": method}, cells)}
+            for method in METHODS if method in set(summary.method)]
     columns = {"method": ("method", "{}"), "seeds": ("seeds", "{}"),
                "passes": ("passes", "{}"),
                "end": ("gap closed at the end, mean ± sd", "{}"),
                "worst": ("worst seed", "{}"), "at750": (f"at {BUDGET} passes, mean", "{}"),
                "kept": ("improvements not raising the 9-point cost", "{}"),
                "exit": ("exit Mach at the end, mean ± sd", "{}")}
-    return to_markdown(pd.DataFrame(wide), columns) + "\n" + verdict(summary)
+    return (to_markdown(pd.DataFrame(wide), columns) + "\n" + sets_note(sets, summary)
+            + verdict(summary))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
+    seed_sets.add_arguments(parser)
     outputs.add_arguments(parser, OUTPUTS, None)
 
 
@@ -120,8 +142,8 @@ OUTPUTS = {"runs": "runs.csv", "csv": "improvement_step.csv",
 
 def run(args) -> int:
     listed: list[Listed] = parse_runs(args, METHODS)
-    runs = pd.DataFrame([read_run(seed, method, run_dir)
-                         for seed, _, method, run_dir in listed])
+    runs = with_sets(pd.DataFrame([read_run(seed, method, run_dir)
+                                   for seed, _, method, run_dir in listed]), args.held_out)
     missing = [m for m in METHODS if m not in set(runs.method)]
     if missing:
         raise ValueError(f"the run list has no run of {missing}: the table compares each "
@@ -130,7 +152,7 @@ def run(args) -> int:
     paths = outputs.paths(args, OUTPUTS)
     runs.to_csv(paths["runs"], index=False)
     summary.to_csv(paths["csv"], index=False)
-    table = markdown(summary)
+    table = markdown(summary, seed_sets.split(runs.seed, args.held_out))
     paths["markdown"].write_text(table)
     print(table)
     return 0

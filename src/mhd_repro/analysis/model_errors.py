@@ -8,12 +8,22 @@ verification on the 9 points every 30 passes, no exploration) gives, at 150, 300
 passes (Case 1's budget, the baselines'), the share of the gap closed between the
 off-line design and the optimum of the plant the verification flies (for the drift, the
 plant at the drift's end), and the exit Mach at the report point; Cases 2 and 3 are read
-at their ends too (1200 and 775 passes).
+at their ends too (1200 and 775 passes). From the whole curve, the passes after which the
+gap closed reaches 50%, 80% and 90% and stays there to the run's end
+(:func:`mhd_repro.analysis.baselines.passes_to`).
 
-Outputs: ``runs.csv`` (a row per family, method and seed), ``model_errors.csv`` (long:
-family, method, metric, seeds, mean, sd, min, max) and ``model_errors.md`` (the README's
-table, then the method ranked first per family at 750 passes: the line the README's
-verdicts are checked against).
+Every statistic is given once per seed set (the development seeds, the held-out seeds
+given as ``--held-out``, all of them: :mod:`mhd_repro.analysis.seed_sets`), and each
+family's methods are ranked by the gap closed at 750 passes on every set, the first place
+printed only if the sets agree (:func:`mhd_repro.analysis.baselines.ranking`).
+
+Outputs: ``runs.csv`` (a row per family, method and seed, with its set),
+``model_errors.csv`` (long: set, family, method, metric, seeds, mean, sd, median, min,
+max), ``model_errors_ranking.csv`` (a row per family and set: family and the ranking's
+columns) and ``model_errors.md`` (the README's table, the development and the held-out
+seeds side by side, then a line per family: the method ranked first at 750 passes on
+every set or "not robust", each set's first two and their paired difference; the lines
+the README's verdicts are checked against).
 """
 
 from __future__ import annotations
@@ -25,7 +35,11 @@ import pandas as pd
 
 from .. import outputs
 from ..cases import OFF_THE_SHELF, gap_closed, method_label
-from .baselines import METHODS as COMPARED, PASSES, over_seeds, run_row
+from . import seed_sets
+from .baselines import METHODS as COMPARED
+from .baselines import (PASSES, PASSES_TO, PASSES_TO_HEADERS, over_seeds, passes_cell, per_set,
+                        ranking_line, run_row, sets_note, side_by_side, with_sets)
+from .baselines import ranking as set_ranking
 from .markdown import to_markdown
 from .runs import read_metrics, read_report_point
 
@@ -42,7 +56,7 @@ FAMILY_LABELS = {"reference": "reference (recombination x1.6)",
                  "sensor_noise": "sensor noise", "recombination_drift": "recombination drift",
                  "load_disturbance": "load disturbance"}
 METRICS = ("passes",) + tuple(f"gap_closed_{n}" for n in PASSES) + (
-    "gap_closed_end", f"exit_mach_{BUDGET}", "exit_mach_end")
+    "gap_closed_end", f"exit_mach_{BUDGET}", "exit_mach_end") + PASSES_TO
 
 Listed = tuple[int, str, str, Path]
 """One ``--run``: (seed, family, method, run directory)."""
@@ -67,63 +81,70 @@ def read_run(seed: int, family: str, method: str, run_dir: Path) -> dict:
 
 
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
-    """Long table: family, method, metric, seeds, mean, sd (sample), min, max; families in
-    :data:`FAMILIES` order, methods in :data:`METHODS`'."""
-    parts = []
-    for family in [f for f in FAMILIES if f in set(runs.family)]:
-        part = over_seeds(runs[runs.family == family], METHODS, METRICS)
-        parts.append(part.assign(family=family))
-    summary = pd.concat(parts, ignore_index=True)
-    return summary[["family"] + [c for c in summary.columns if c != "family"]]
+    """Long table: set, family, method, metric, seeds, mean, sd (sample), median, min,
+    max (:func:`~mhd_repro.analysis.baselines.over_seeds`); sets in
+    :data:`~mhd_repro.analysis.seed_sets.SETS` order, families in :data:`FAMILIES`',
+    methods in :data:`METHODS`'. ``runs``: a row per run with its set
+    (:func:`~mhd_repro.analysis.baselines.with_sets`)."""
+    def families(part: pd.DataFrame) -> pd.DataFrame:
+        tables = [over_seeds(part[part.family == family], METHODS, METRICS).assign(family=family)
+                  for family in FAMILIES if family in set(part.family)]
+        table = pd.concat(tables, ignore_index=True)
+        return table[["family"] + [c for c in table.columns if c != "family"]]
+    return per_set(runs, families)
 
 
-def ranking(summary: pd.DataFrame) -> dict[str, pd.Series]:
-    """Family -> its methods' mean gap closed at :data:`BUDGET` passes, best first."""
-    at_budget = summary[summary.metric == f"gap_closed_{BUDGET}"]
-    return {family: part.set_index("method")["mean"].sort_values(ascending=False, kind="stable")
-            for family, part in at_budget.groupby("family", sort=False)}
+def ranking(runs: pd.DataFrame) -> pd.DataFrame:
+    """Each family's methods ranked by the gap closed at :data:`BUDGET` passes on every
+    seed set: a row per family and set, the family first, then
+    :func:`mhd_repro.analysis.baselines.ranking`'s columns (SAC, flown on fewer seeds,
+    paired on its own)."""
+    tables = [set_ranking(runs[runs.family == family], f"gap_closed_{BUDGET}", METHODS)
+              .assign(family=family) for family in FAMILIES if family in set(runs.family)]
+    table = pd.concat(tables, ignore_index=True)
+    return table[["family"] + [c for c in table.columns if c != "family"]]
 
 
-def verdicts(summary: pd.DataFrame) -> str:
-    """A line per family: the method ranked first at :data:`BUDGET` passes on the seed
-    mean, and the runner-up (the README's verdicts name the same method)."""
-    lines = []
-    for family, order in ranking(summary).items():
-        first, second = order.index[0], order.index[1] if len(order) > 1 else None
-        line = (f"- {FAMILY_LABELS[family]}: first at {BUDGET} passes, "
-                f"{method_label(first)} ({order.iloc[0]:.1%})")
-        if second is not None:
-            line += (f"; then {method_label(second)} ({order.iloc[1]:.1%}, "
-                     f"{(order.iloc[0] - order.iloc[1]) * 100:.1f} points behind)")
-        lines.append(line + ".")
-    return "\n".join(lines) + "\n"
+def verdicts(ranks: pd.DataFrame) -> str:
+    """A line per family (:func:`mhd_repro.analysis.baselines.ranking_line`): the method
+    ranked first at :data:`BUDGET` passes on every seed set, or "not robust", and each
+    set's first two with their paired difference (the README's verdicts name the same
+    method)."""
+    return "".join(ranking_line(part, BUDGET, FAMILY_LABELS[family])
+                   for family, part in ranks.groupby("family", sort=False))
 
 
-def markdown(summary: pd.DataFrame, report: str) -> str:
+def markdown(summary: pd.DataFrame, ranks: pd.DataFrame, sets: dict[str, list[int]],
+             report: str) -> str:
     """``model_errors.md``: a row per family and method (mean ± sd over seeds, the worst
-    seed at the budget, the end where a case flies longer), then :func:`verdicts`;
-    ``report`` names the report point."""
-    wide = []
-    for (family, method), part in summary.groupby(["family", "method"], sort=False):
-        r = part.set_index("metric")
+    seed at the budget, the end where a case flies longer, the passes to each share of the
+    gap), the development and the held-out seeds side by side; then which seeds those
+    are, and :func:`verdicts`. ``sets``: set -> its seeds
+    (:func:`mhd_repro.analysis.seed_sets.split`); ``report`` names the report point."""
+    def cells(r: pd.DataFrame) -> dict[str, str]:
         pct = lambda metric: f"{r.loc[metric, 'mean']:.0%} ± {r.loc[metric, 'sd']:.0%}"
         passes = int(r.loc["passes", "mean"])
-        row = {"family": FAMILY_LABELS[family], "method": method_label(method),
-               "seeds": int(r.seeds.iloc[0]),
-               **{f"gap_{n}": pct(f"gap_closed_{n}") for n in PASSES},
-               "worst": f"{r.loc[f'gap_closed_{BUDGET}', 'min']:.0%}",
-               "end": ("" if passes == BUDGET else
-                       f"{pct('gap_closed_end')} ({passes})"),
-               "exit": f"{r.loc[f'exit_mach_{BUDGET}', 'mean']:.3f} ± "
-                       f"{r.loc[f'exit_mach_{BUDGET}', 'sd']:.3f}"}
-        wide.append(row)
+        return {"seeds": f"{int(r.seeds.iloc[0])}",
+                **{f"gap_{n}": pct(f"gap_closed_{n}") for n in PASSES},
+                "worst": f"{r.loc[f'gap_closed_{BUDGET}', 'min']:.0%}",
+                "end": "" if passes == BUDGET else f"{pct('gap_closed_end')} ({passes})",
+                **{c: passes_cell(r.loc[c]) for c in PASSES_TO},
+                "exit": f"{r.loc[f'exit_mach_{BUDGET}', 'mean']:.3f} ± "
+                        f"{r.loc[f'exit_mach_{BUDGET}', 'sd']:.3f}"}
+
+    rows = set(zip(summary.family, summary.method))
+    wide = [{"family": FAMILY_LABELS[family], "method": method_label(method),
+             **side_by_side(summary, {"family": family, "method": method}, cells)}
+            for family in FAMILIES for method in METHODS if (family, method) in rows]
     columns = {"family": ("family", "{}"), "method": ("method", "{}"),
                "seeds": ("seeds", "{}"),
                **{f"gap_{n}": (f"gap closed at {n} passes", "{}") for n in PASSES},
                "worst": (f"worst seed at {BUDGET}", "{}"),
                "end": ("at the end (passes)", "{}"),
+               **PASSES_TO_HEADERS,
                "exit": (f"exit Mach at {report} after {BUDGET} passes", "{}")}
-    return to_markdown(pd.DataFrame(wide), columns) + "\n" + verdicts(summary)
+    return (to_markdown(pd.DataFrame(wide), columns) + "\n" + sets_note(sets, summary)
+            + verdicts(ranks))
 
 
 # --- CLI --------------------------------------------------------------------------------
@@ -152,21 +173,26 @@ def parse_runs(args) -> list[Listed]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
+    seed_sets.add_arguments(parser)
     outputs.add_arguments(parser, OUTPUTS, None)
 
 
-OUTPUTS = {"runs": "runs.csv", "csv": "model_errors.csv", "markdown": "model_errors.md"}
+OUTPUTS = {"runs": "runs.csv", "csv": "model_errors.csv",
+           "ranking": "model_errors_ranking.csv", "markdown": "model_errors.md"}
 """The stage's outputs: name -> file name under --out-dir."""
 
 
 def run(args) -> int:
     listed = parse_runs(args)
-    runs = pd.DataFrame([read_run(*run) for run in listed])
+    runs = with_sets(pd.DataFrame([read_run(*run) for run in listed]), args.held_out)
     summary = summarise(runs)
+    ranks = ranking(runs)
     paths = outputs.paths(args, OUTPUTS)
     runs.to_csv(paths["runs"], index=False)
     summary.to_csv(paths["csv"], index=False)
-    table = markdown(summary, read_report_point(listed))
+    ranks.to_csv(paths["ranking"], index=False)
+    table = markdown(summary, ranks, seed_sets.split(runs.seed, args.held_out),
+                     read_report_point(listed))
     paths["markdown"].write_text(table)
     print(table)
     return 0

@@ -5,7 +5,10 @@ The map: families (rows) by methods (columns), each cell the share of the gap cl
 750 passes (Case 1's budget), mean over seeds, the worst seed under it; the row's best
 cell framed. The curves: one panel per family, the gap closed at every verification (the
 9 points every 30 passes) against the passes flown, mean over seeds, for every method,
-in the colours and line styles of ``figures/baselines.png``.
+in the colours and line styles of ``figures/baselines.png``, with its marks: on each
+method's curve, the median passes after which 80% (circle) and 90% (diamond) of the gap
+stay closed to the run's end (the table's columns; none where the median seed never gets
+there).
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from ..analysis.model_errors import (BUDGET, FAMILIES, FAMILY_LABELS, METHODS,  
                                      add_run_arguments, parse_runs, read_run)
 from ..analysis.runs import read_metrics  # noqa: E402
 from ..cases import gap_closed, method_label  # noqa: E402
-from .baselines import COLOURS as METHOD_COLOURS, LINES  # noqa: E402
+from .baselines import COLOURS as METHOD_COLOURS  # noqa: E402
+from .baselines import LINES, mark_passes, marks_legend, median_passes  # noqa: E402
 from .style import figure_style, save  # noqa: E402
 
 COLOURS = {**METHOD_COLOURS, "sac": "tab:brown"}
@@ -80,8 +84,10 @@ def map_figure(runs: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def curves_figure(curves: pd.DataFrame) -> plt.Figure:
-    """One panel per family: the gap closed against passes, mean over seeds, per method."""
+def curves_figure(curves: pd.DataFrame, runs: pd.DataFrame) -> plt.Figure:
+    """One panel per family: the gap closed against passes, mean over seeds, per method,
+    marked at the median passes to 80% and 90% of the gap (from ``runs``, a row per run:
+    :func:`~mhd_repro.analysis.model_errors.read_run`)."""
     families = [f for f in FAMILIES if f in set(curves.family)]
     cols = 2
     rows = -(-len(families) // cols)
@@ -91,11 +97,13 @@ def curves_figure(curves: pd.DataFrame) -> plt.Figure:
                                  squeeze=False, constrained_layout=True)
         for ax, family in zip(axes.flat, families):
             part = curves[curves.family == family]
+            medians = median_passes(runs[runs.family == family])
             below = []
             for method in [m for m in METHODS if m in set(part.method)]:
                 mean = part[part.method == method].groupby("step").gap_closed.mean()
                 ax.plot(mean.index, mean.to_numpy(), color=COLOURS[method],
                         ls=LINES.get(method, "-"), lw=1.3, label=method_label(method))
+                mark_passes(ax, mean, medians[method], COLOURS[method])
                 if mean.max() < FLOOR:
                     below.append(f"{method_label(method).split(' (')[0]} below the axis: "
                                  f"{mean.iloc[1]:.0%} at {mean.index[1]} passes, "
@@ -113,8 +121,8 @@ def curves_figure(curves: pd.DataFrame) -> plt.Figure:
             ax.set_ylim(max(FLOOR, ax.get_ylim()[0]), 1.05)
         for ax in list(axes.flat)[len(families):]:
             ax.set_visible(False)
-        handles, labels = axes.flat[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
+        handles = axes.flat[0].get_legend_handles_labels()[0] + marks_legend()
+        fig.legend(handles=handles, loc="outside lower center", ncol=4, frameon=False)
         sac = curves[curves.method == "sac"].seed.nunique()
         fig.suptitle(f"Gap closed against passes per model-error family, mean over {seeds} "
                      f"seeds{f' (SAC: {sac})' if sac else ''}; grey line: {BUDGET} passes; "
@@ -136,7 +144,7 @@ def run(args) -> int:
     runs = pd.DataFrame([read_run(*run) for run in listed])
     paths = outputs.paths(args, OUTPUTS)
     save(map_figure(runs), paths["map"])
-    save(curves_figure(read_gap_curves(listed)), paths["curves"])
+    save(curves_figure(read_gap_curves(listed), runs), paths["curves"])
     print(f"model errors: {runs.family.nunique()} families, {runs.method.nunique()} methods, "
           f"{runs.seed.nunique()} seeds -> {paths['map']}, {paths['curves']}")
     return 0
