@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import workflow_run
 import yaml
+from conftest import flown_seeds
 
 from mhd_repro.cases import CASE_KEYS
 
@@ -24,7 +25,8 @@ FIGURE_RULES = {"figure_q", "figure_profiles", "figure_offline_design", "tables"
                 "seed_statistics", "figure_learning_curves", "claims"}
 ALL_FIGURES = {"figure_q": 3, "figure_profiles": 3, "figure_offline_design": 1,
                "figure_learning_curves": 1}
-SHIPPED_SEEDS = yaml.safe_load((REPO / "config" / "config.yaml").read_text())["seeds"]
+SHIPPED_SEEDS = flown_seeds(yaml.safe_load((REPO / "config" / "config.yaml").read_text()))
+"""Every seed `all` flies: the development and the held-out ones."""
 
 pytestmark = pytest.mark.skipif(shutil.which("git") is None or shutil.which("snakemake") is None,
                                 reason="needs git and snakemake")
@@ -176,7 +178,7 @@ READERS = {
 
 
 @pytest.mark.parametrize("section, change", [
-    ("seed", lambda data: data.update(seed=11)),
+    ("seed", lambda data: data.update(seed=21)),     # in neither seed set
     ("verification", lambda data: data["verification"].update(mach=[7.2, 8.0, 8.7])),
     ("envelope", lambda data: data["envelope"].update(mach=[7.2, 8.7])),
 ])
