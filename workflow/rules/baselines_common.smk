@@ -3,8 +3,6 @@
 
 BASELINE_METHODS = ["model_based", "spsa"]      # src/mhd_repro/baselines/stage.py
 BASELINES_DIR = "results/baselines"
-# What a baseline run reads of the config (baselines/stage.py's CONFIG_SECTIONS).
-BASELINE_SECTIONS = declared_sections("baselines.stage", src="src")
 # The cases flown with the new improvement step as runs of their own, beside the paper's
 # (src/mhd_repro/cases.py): the experiment's config with the config's `new_step` values
 # replaced in its `online` section (the improvement rule, optionally the schedules).

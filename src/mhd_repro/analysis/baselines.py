@@ -139,12 +139,10 @@ def run_row(m: dict, seed: int, method: str, run_dir: Path, budget: int) -> dict
 def with_sets(runs: pd.DataFrame, held_out: Iterable[int]) -> pd.DataFrame:
     """``runs`` with a ``set`` column after ``seed``: development or held-out (ValueError
     if a held-out seed has no run, :func:`mhd_repro.analysis.seed_sets.split`)."""
-    seed_sets.split(runs.seed, held_out)
-    held_out = set(held_out)
+    sets = seed_sets.split(runs.seed, held_out)
     runs = runs.copy()
     runs.insert(runs.columns.get_loc("seed") + 1, "set",
-                [seed_sets.HELD_OUT if s in held_out else seed_sets.DEVELOPMENT
-                 for s in runs.seed])
+                [seed_sets.set_of(s, sets) for s in runs.seed])
     return runs
 
 

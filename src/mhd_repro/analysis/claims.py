@@ -286,9 +286,8 @@ def evaluate(runs: dict[int, dict[str, Run]], held_out: Iterable[int] = ()
     for claim in CLAIMS:
         for seed in sorted(runs):
             numbers, holds = claim.compute(runs[seed])
-            per_seed.append({"claim": claim.key, "seed": seed, "set": seed_sets.HELD_OUT
-                             if seed in sets.get(seed_sets.HELD_OUT, []) else
-                             seed_sets.DEVELOPMENT, "holds": holds,
+            per_seed.append({"claim": claim.key, "seed": seed,
+                             "set": seed_sets.set_of(seed, sets), "holds": holds,
                              **{f"value: {name}": value for name, value in numbers.items()}})
     per_seed = pd.DataFrame(per_seed)
     rows = []

@@ -42,6 +42,11 @@ def split(seeds: Iterable[int], held_out: Iterable[int]) -> dict[str, list[int]]
     return {name: members for name, members in sets.items() if members}
 
 
+def set_of(seed: int, sets: dict[str, list[int]]) -> str:
+    """The set a seed belongs to, of :func:`split`'s ``sets``: held-out or development."""
+    return HELD_OUT if int(seed) in sets.get(HELD_OUT, []) else DEVELOPMENT
+
+
 def shown(sets: Iterable[str]) -> list[str]:
     """The sets among ``sets`` (:func:`split`'s names) that a Markdown table shows side by
     side: every one when some seeds are held out; only :data:`ALL` when none is, since
