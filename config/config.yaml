@@ -98,7 +98,15 @@ online:                        # spec section 6
     grow: 1.5
     shrink: 0.5
     candidates: 40
-    rule: paper                # paper: Eqs. 11-12 as written; exploration_band: also keep every state's log alpha within the exploration's reach (our addition, see online/common.py)
+    rule: paper                # paper: Eqs. 11-12 as written; exploration_band: also keep every state's log alpha within the exploration's reach (our addition, see online/common.py); trust_region: that reach set per sensor by each step's trial on the plant (our addition, online/trust_region.py)
+    trust_region:              # read only with rule: trust_region (online/trust_region.py); radii in exploration reaches, log(1 + exploration)
+      trial_share: 0.2         # share of each evaluation period's passes that fly the step on trial (learning data too); chosen on the development seeds from 0.1/0.2/0.33 (README "The adaptive step: a trust region")
+      initial_radius: 1.0      # every sensor's first step: the exploration band
+      grow: 2.0                # radius x grow after a confirmed step, up to max_radius
+      shrink: 0.5              # radius x shrink after a step kept unconfirmed or rolled back
+      max_radius: 4.0
+      confirm: 0.5             # observed / predicted gain (the refitted Q network's over the chosen one's) confirming a step
+      reject: 0.0              # below it the step is rolled back: the plant's evidence says it gained nothing
   cases:
     simultaneous:              # Case 1: 150 x 5 = 750 steps
       evaluation_steps: 150
@@ -157,3 +165,6 @@ new_step:                      # `snakemake baselines` (our addition): Cases 1-3
   # README "The new improvement step"). To fly that variant, add:
   # cases: {sequential: {evaluation_steps: 75, improvements_per_sensor: 4},
   #         bootstrapped: {schedule: [[75, 75, 75, 75], [63, 62, 50, 50], [45, 45, 30, 30], [25, 25, 25, 25]]}}
+
+adaptive_step:                 # `snakemake baselines` and `model_errors` (our addition): Cases 1-3 flown with the trust region, rows of their own beside the band's (README "The adaptive step: a trust region"): the experiment's `online` with these values replaced
+  improvement: {rule: trust_region}   # its settings: online.improvement.trust_region; each case keeps the paper's schedule

@@ -442,7 +442,7 @@ def test_baselines_target_runs_both_methods_per_seed_outside_all(bare_clone):  #
     assert jobs["baseline"] == 2 * seeds
     assert jobs["baseline_table"] == 1 and jobs["figure_baselines"] == 1
     assert jobs["online"] + jobs["seed_online"] == 3 * seeds    # Cases 1-3 of every seed
-    assert jobs["band_online"] == 3 * seeds                     # ... and with the band
+    assert jobs["band_online"] == 6 * seeds     # ... and with the band and the trust region
     assert jobs["improvement_step_table"] == 1 and jobs["figure_improvement_step"] == 1
     in_all = planned(bare_clone, "all", force=True)
     assert "baseline" not in in_all and "band_online" not in in_all
@@ -485,6 +485,11 @@ def test_the_improvement_step_table_counts_the_improvements_that_raised_the_cost
     text = step_table.markdown(summary, {"development": [0, 1], "all": [0, 1]})
     assert "| Case 1, simultaneous | 2 | 750 | 82.5% ± 3.5% | 80.0% |" in text
     assert "6 of 10 (60%)" in text and "10 of 10 (100%)" in text
+    rows = [line.split(" | ")[0].lstrip("| ") for line in text.splitlines()[2:9]]
+    assert rows == ["Case 1, simultaneous", "Case 1, simultaneous, exploration band",
+                    "Case 1, simultaneous, trust region", "Case 2, sequential",
+                    "Case 2, sequential, exploration band",
+                    "Case 2, sequential, trust region", "Case 3, bootstrapped"], rows
     assert text.rstrip().endswith("ahead of the model-based redesign (90.0%, +5.0 points).")
 
 
@@ -495,6 +500,8 @@ def test_the_improvement_step_table_gives_each_seed_set_its_line(tmp_path):
     def costs_of(method, seed):
         if method.endswith("_band"):
             return [0.0, -1.0, -1.2, -1.4, -1.6, -1.9 if seed == 0 else -1.7]
+        if method.endswith("_trust"):
+            return [0.0, -1.0, -1.1, -1.2, -1.3, -1.5]        # behind the band on both
         return [0.0, -1.0, -1.2, -1.4, -1.6, -1.8]
     runs = _step_runs(tmp_path, costs_of)
     args = argparse.Namespace(run=[[str(s), str(f), m, str(d)] for s, f, m, d in runs])
@@ -504,7 +511,8 @@ def test_the_improvement_step_table_gives_each_seed_set_its_line(tmp_path):
     assert "| Case 1, simultaneous, exploration band | 1 / 1 | 750 / 750 |" in text
     lines = text.strip().splitlines()
     assert lines[-2].startswith("On the development seeds, at 750 passes the best case with "
-                                "the exploration band (Case 1, simultaneous) closes 95.0%")
+                                "one of our steps (Case 1, simultaneous, exploration band) "
+                                "closes 95.0%")
     assert lines[-2].endswith("ahead of the model-based redesign (90.0%, +5.0 points).")
     assert lines[-1].startswith("On the held-out seeds, at 750 passes")
     assert lines[-1].endswith("behind the model-based redesign (90.0%, -5.0 points).")

@@ -76,17 +76,28 @@ rows of the model-error table, on the reference family."""
 command line) -> the tables' row name."""
 
 
-NEW_STEP = {f"{key}_band": key for key in CASE_KEYS}
-"""The cases flown with the new improvement step (``exploration_band``) as runs of their
+STEPS = {"band": ("exploration_band", "exploration band"),
+         "trust": ("trust_region", "trust region")}
+"""Our improvement steps beside the paper's: a method's suffix -> (its
+``online.improvement.rule``, its name in the tables). The band (``online/common.py``)
+keeps every step within the exploration's reach; the trust region
+(``online/trust_region.py``) sets that reach by each step's trial on the plant."""
+NEW_STEP = {f"{key}_{suffix}": key for suffix in STEPS for key in CASE_KEYS}
+"""The cases flown with one of our improvement steps (:data:`STEPS`) as runs of their
 own: method name (paths, the run lists) -> the case. The paper's rows stay the cases'."""
+
+
+def step_of(method: str) -> str:
+    """A new-step method's suffix (``simultaneous_trust`` -> ``trust``)."""
+    return method.rsplit("_", 1)[1]
 
 
 def method_case_and_rule(method: str) -> tuple[str, str | None]:
     """The case a run list's method flies and its improvement rule: a case key ->
-    (it, ``paper``); a new-step key (:data:`NEW_STEP`) -> (its case, ``exploration_band``);
-    a baseline -> (it, None: it makes no improvement step)."""
+    (it, ``paper``); a new-step key (:data:`NEW_STEP`) -> (its case, its rule,
+    :data:`STEPS`); a baseline -> (it, None: it makes no improvement step)."""
     if method in NEW_STEP:
-        return NEW_STEP[method], "exploration_band"
+        return NEW_STEP[method], STEPS[step_of(method)][0]
     return method, ("paper" if method in CASES else None)
 
 
@@ -94,7 +105,7 @@ def method_label(method: str) -> str:
     """A method's row name in the tables: ``Case 1, simultaneous``, ``Case 1,
     simultaneous, exploration band``, ``SPSA (model-free)``."""
     if method in NEW_STEP:
-        return f"{CASES[NEW_STEP[method]].label}, exploration band"
+        return f"{CASES[NEW_STEP[method]].label}, {STEPS[step_of(method)][1]}"
     if method in OFF_THE_SHELF:
         return OFF_THE_SHELF[method]
     return CASES[method].label if method in CASES else BASELINES[method]

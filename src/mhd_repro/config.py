@@ -253,6 +253,28 @@ class Offline:
 
 
 @dataclass(frozen=True)
+class TrustRegionSettings:
+    """The trust region's reach and its verdicts (``online/trust_region.py``); radii in
+    units of the exploration's reach, log(1 + exploration). Used only with
+    ``rule: trust_region``, which the config's ``adaptive_step`` section sets."""
+
+    trial_share: float = 0.2
+    """Share of each evaluation period's passes that fly the step on trial."""
+    initial_radius: float = 1.0
+    """Every sensor's radius before its first step (1: the exploration band)."""
+    grow: float = 2.0
+    """Radius factor after a confirmed step."""
+    shrink: float = 0.5
+    """Radius factor after a step kept unconfirmed or rolled back."""
+    max_radius: float = 4.0
+    """Largest radius."""
+    confirm: float = 0.5
+    """Observed / predicted gain at and above which a step is confirmed."""
+    reject: float = 0.0
+    """Observed / predicted gain below which a step is rolled back."""
+
+
+@dataclass(frozen=True)
 class Improvement:
     """The steepest-descent policy improvement of Eqs. 11-12."""
 
@@ -268,7 +290,10 @@ class Improvement:
     """Which steps are accepted: ``paper`` (Eqs. 11-12: a lower mean Q within the RMS step
     limit) or ``exploration_band`` (also every log alpha weight at every state of the
     period within the exploration's reach, log(1 + exploration), of where it was: our
-    addition, ``Learner.improve``)."""
+    addition, ``Learner.improve``) or ``trust_region`` (that bound set per sensor by the
+    plant's evidence on each step's trial: ``online/trust_region.py``)."""
+    trust_region: TrustRegionSettings = TrustRegionSettings()
+    """The trust region's settings (read only with ``rule: trust_region``)."""
 
 
 @dataclass(frozen=True)
@@ -435,7 +460,9 @@ def _online(data: dict[str, Any]) -> Online:
     cases = data["cases"]
     boot = cases["bootstrapped"]
     return _build(Online, {
-        **data, "improvement": _build(Improvement, data["improvement"]),
+        **data, "improvement": _build(Improvement, {
+            **data["improvement"], "trust_region": _build(
+                TrustRegionSettings, data["improvement"].get("trust_region", {}))}),
         "cases": CaseSettings(
             simultaneous=_build(Simultaneous, cases["simultaneous"]),
             sequential=_build(Sequential, cases["sequential"]),

@@ -48,28 +48,34 @@ rule baseline:
 
 
 
-# The three cases with the new improvement step (online/common.py, Learner.improve): the
-# on-line rule's command on the seed's design and Q init, the rule set on the command line.
+# The three cases with our improvement steps (online/common.py, Learner.improve; the
+# trust region's online/trust_region.py): the on-line rule's command on the seed's design
+# and Q init, the step's rule set on the command line (STEP_ITEMS).
 use rule online as band_online with:
     message:
         "Seed {wildcards.seed}: on-line Q-learning, {wildcards.case} case, with the "
-        "exploration band"
+        "{params.step_name}"
     input:
         **inherited_input("online", design=lambda wildcards: seed_design(wildcards.seed),
                           q_networks=lambda wildcards: seed_q_networks(wildcards.seed)),
     output:
-        metrics=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/metrics.json",
-        verification=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/verification.csv",
-        flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/flight_log.csv",
-        networks=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_band/networks.npz",
+        metrics=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_{{step}}/metrics.json",
+        verification=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_{{step}}/verification.csv",
+        flight_log=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_{{step}}/flight_log.csv",
+        networks=f"{BASELINES_DIR}/seed{{seed}}/{{case}}_{{step}}/networks.npz",
+    wildcard_constraints:
+        step="|".join(STEPS),
     params:
-        overrides=lambda wildcards: instance_overrides(wildcards.seed, extra=NEW_STEP_ITEMS),
+        step_name=lambda wildcards: STEPS[wildcards.step][1],
+        overrides=lambda wildcards: instance_overrides(wildcards.seed,
+                                                       extra=STEP_ITEMS[wildcards.step]),
         values=lambda wildcards: instance_sections("online.stage", wildcards.seed,
-                                                   extra=NEW_STEP_ITEMS, cases=[wildcards.case]),
+                                                   extra=STEP_ITEMS[wildcards.step],
+                                                   cases=[wildcards.case]),
     log:
-        "logs/baselines/seed{seed}/{case}_band.log",
+        "logs/baselines/seed{seed}/{case}_{step}.log",
     benchmark:
-        "benchmarks/baselines/seed{seed}/{case}_band.tsv"
+        "benchmarks/baselines/seed{seed}/{case}_{step}.tsv"
 
 
 rule baseline_table:

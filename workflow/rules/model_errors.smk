@@ -42,22 +42,25 @@ use rule online as model_error_online with:
 use rule model_error_online as model_error_band with:
     message:
         "Model error {wildcards.family}, seed {wildcards.seed}: on-line Q-learning, "
-        "{wildcards.case} case, with the exploration band"
+        "{wildcards.case} case, with the {params.step_name}"
     output:
-        metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/metrics.json",
-        verification=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/verification.csv",
-        flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/flight_log.csv",
-        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_band/networks.npz",
+        metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_{{step}}/metrics.json",
+        verification=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_{{step}}/verification.csv",
+        flight_log=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_{{step}}/flight_log.csv",
+        networks=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/{{case}}_{{step}}/networks.npz",
+    wildcard_constraints:
+        step="|".join(STEPS),
     params:
+        step_name=lambda w: STEPS[w.step][1],
         overrides=lambda w: instance_overrides(
-            w.seed, extra=family_items(w.family, f"{w.case}_band")),
+            w.seed, extra=family_items(w.family, f"{w.case}_{w.step}")),
         values=lambda w: instance_sections("online.stage", w.seed,
-                                           extra=family_items(w.family, f"{w.case}_band"),
+                                           extra=family_items(w.family, f"{w.case}_{w.step}"),
                                            cases=[w.case]),
     log:
-        "logs/model_errors/{family}/seed{seed}/{case}_band.log",
+        "logs/model_errors/{family}/seed{seed}/{case}_{step}.log",
     benchmark:
-        "benchmarks/model_errors/{family}/seed{seed}/{case}_band.tsv"
+        "benchmarks/model_errors/{family}/seed{seed}/{case}_{step}.tsv"
 
 
 use rule baseline as model_error_baseline with:

@@ -159,7 +159,18 @@ properties:
           grow: {type: number, minimum: 1}
           shrink: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
           candidates: {type: integer, minimum: 0}
-          rule: {enum: [paper, exploration_band]}
+          rule: {enum: [paper, exploration_band, trust_region]}
+          trust_region:
+            type: object
+            additionalProperties: false
+            properties:
+              trial_share: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+              initial_radius: {$ref: "#/definitions/positive"}
+              grow: {type: number, minimum: 1}
+              shrink: {type: number, exclusiveMinimum: 0, maximum: 1}
+              max_radius: {$ref: "#/definitions/positive"}
+              confirm: {type: number}
+              reject: {type: number}
       cases:
         type: object
         additionalProperties: false
@@ -274,4 +285,17 @@ properties:
         required: [rule]
         properties:
           rule: {enum: [exploration_band]}
+      cases: {type: object}
+  adaptive_step:
+    # Keys of the `online` section, replaced in the trust-region runs (`snakemake baselines`);
+    # the workflow applies them to the experiment's config and checks the result.
+    type: object
+    required: [improvement]
+    additionalProperties: false
+    properties:
+      improvement:
+        type: object
+        required: [rule]
+        properties:
+          rule: {enum: [trust_region]}
       cases: {type: object}

@@ -1,17 +1,21 @@
-"""The paper's improvement step against the exploration band, case by case, over seeds.
+"""The paper's improvement step against ours, case by case, over seeds.
 
-Each case flies the same flight, exploration and evaluation twice from the same off-line
-design: with the paper's steepest descent (Eqs. 11-12, ``online.improvement.rule:
-paper``) and with the exploration band (``exploration_band``, ``online/common.py``), which
+Each case flies the same flight, exploration and evaluation three times from the same
+off-line design: with the paper's steepest descent (Eqs. 11-12, ``online.improvement.rule:
+paper``), with the exploration band (``exploration_band``, ``online/common.py``), which
 accepts a descent step only if it keeps every state's action within the exploration's
-reach. The table says, per case and step, over the seeds:
+reach, and with the trust region (``trust_region``, ``online/trust_region.py``), whose
+reach per sensor grows or shrinks by each step's trial on the plant, a step the trial does
+not bear out rolled back. The table says, per case and step, over the seeds:
 
 - the share of the gap to the actual plant's optimum closed at the end of the flight
   (750, 1200, 775 passes) and at Case 1's 750 passes, mean, sd and the worst seed, of the
   9-point mean cost J (:func:`mhd_repro.cases.gap_closed`);
 - the improvements that left the 9-point cost no worse than before them. The 9-point
   check flies the controllers in force through the actual plant without exploration: it
-  has no noise (the same controllers give the same bits), so "no worse" is exact;
+  has no noise (the same controllers give the same bits), so "no worse" is exact. A trust
+  region's improvement is its period's outcome: a step rolled back leaves the cost as it
+  was, no worse;
 - the exit Mach at the report point at the end.
 
 And, from the model-based redesign's runs (``baselines/``), whether the best new-step case
@@ -35,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from .. import outputs
-from ..cases import CASE_KEYS, CASES, NEW_STEP, gap_closed, method_label
+from ..cases import CASE_KEYS, CASES, NEW_STEP, STEPS, gap_closed, method_label, step_of
 from . import seed_sets
 from .baselines import (SET_NAMES, at, over_seeds, per_set, sets_note, shown_sets, side_by_side,
                         with_sets)
@@ -46,10 +50,12 @@ BUDGET = 750
 """Case 1's passes, where the cases are compared with the model-based redesign."""
 REFERENCE = "model_based"
 """The baseline the new step is compared with at :data:`BUDGET` (issue 16's yardstick)."""
-BAND = {case: method for method, case in NEW_STEP.items()}
-"""Case -> its method with the exploration band (:data:`mhd_repro.cases.NEW_STEP`)."""
-METHODS = tuple(m for case in CASE_KEYS for m in (case, BAND[case])) + (REFERENCE,)
-"""Rows in order: each case with the paper's step, then with the band; the reference."""
+OURS = {case: tuple(f"{case}_{suffix}" for suffix in STEPS) for case in CASE_KEYS}
+"""Case -> its methods with our steps (:data:`mhd_repro.cases.STEPS`: the band, the trust
+region)."""
+METHODS = tuple(m for case in CASE_KEYS for m in (case, *OURS[case])) + (REFERENCE,)
+"""Rows in order: each case with the paper's step, then with each of ours; the
+reference."""
 METRICS = ("passes", "gap_closed_end", "gap_closed_750", "improvements",
            "improvements_not_worse", "exit_mach_end")
 
@@ -79,7 +85,7 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
 def verdict(summary: pd.DataFrame) -> str:
     """The line under the table, for each set shown
     (:func:`~mhd_repro.analysis.baselines.shown_sets`; named when there are two): the
-    best new-step case at 750 passes against the reference on the seed mean, ahead, level
+    best new-step case (either step) at 750 passes against the reference on the seed mean, ahead, level
     (within 0.5 points) or behind."""
     shown = shown_sets(summary)
     lines = []
@@ -93,8 +99,9 @@ def verdict(summary: pd.DataFrame) -> str:
         diff = band[best] - at750[REFERENCE]
         word = "level with" if abs(diff) < 0.005 else ("ahead of" if diff > 0 else "behind")
         where = f"On {SET_NAMES[name]}, at" if len(shown) > 1 else "At"
-        lines.append(f"{where} {BUDGET} passes the best case with the exploration band "
-                     f"({CASES[NEW_STEP[best]].label}) closes {band[best]:.1%} of the gap on "
+        lines.append(f"{where} {BUDGET} passes the best case with one of our steps "
+                     f"({CASES[NEW_STEP[best]].label}, {STEPS[step_of(best)][1]}) closes "
+                     f"{band[best]:.1%} of the gap on "
                      f"the seed mean: {word} the {method_label(REFERENCE)} "
                      f"({at750[REFERENCE]:.1%}, {diff * 100:+.1f} points).\n")
     return "".join(lines)
@@ -147,7 +154,7 @@ def run(args) -> int:
     missing = [m for m in METHODS if m not in set(runs.method)]
     if missing:
         raise ValueError(f"the run list has no run of {missing}: the table compares each "
-                         "case's two steps and the model-based redesign")
+                         "case's three steps and the model-based redesign")
     summary = summarise(runs)
     paths = outputs.paths(args, OUTPUTS)
     runs.to_csv(paths["runs"], index=False)

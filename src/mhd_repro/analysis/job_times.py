@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..cases import BASELINES, CASES, NEW_STEP, OFF_THE_SHELF
+from ..cases import BASELINES, CASES, NEW_STEP, OFF_THE_SHELF, STEPS, step_of
 from .markdown import to_markdown
 
 STAGES = {
@@ -22,7 +22,7 @@ STAGES = {
     "design": "off-line design", "offline_design": "off-line design",
     "qinit": "Q init", "q_init": "Q init",
     **{key: case.name for key, case in CASES.items()},
-    **{key: f"{CASES[case].name}, exploration band" for key, case in NEW_STEP.items()},
+    **{key: f"{CASES[case].name}, {STEPS[step_of(key)][1]}" for key, case in NEW_STEP.items()},
     **{key: f"baseline: {label}" for key, label in BASELINES.items()},
     **OFF_THE_SHELF,
 }

@@ -133,10 +133,13 @@ def learn(learner: Learner) -> None:
         for length in periods:
             period = Period(sensor, bootstrapped_targets(learner, sensor, stored[sensor]),
                             history, {i: [] for i in range(sensor, learner.sections)})
-            for episode, _ in learner.flight(length, explore=sensor):        # Eqs. 8-9
-                evaluate_pass(learner, period, episode)                       # Eq. 10
-                if sensor > 0:
-                    stored[sensor - 1].append(transition(episode, sensor - 1))   # Eq. 16
-            batch_fits(learner, period)
-            learner.record_improvement(                                      # Eqs. 11-12
-                [learner.improve(sensor, period_states(period.samples[sensor]))])
+            parts = learner.period_parts(length)      # one, or the trust region's two
+            for k, part in enumerate(parts):
+                for episode, _ in learner.flight(part, explore=sensor):     # Eqs. 8-9
+                    evaluate_pass(learner, period, episode)                   # Eq. 10
+                    if sensor > 0:
+                        stored[sensor - 1].append(transition(episode, sensor - 1))  # Eq. 16
+                batch_fits(learner, period)
+                details = learner.improvement(                               # Eqs. 11-12
+                    sensor, period_states(period.samples[sensor]), k == len(parts) - 1)
+            learner.record_improvement([details] if details is not None else [])

@@ -37,6 +37,7 @@ from ..design.closed_loop import exit_mach as rollout_exit_mach
 from ..config import Config
 from .flight import Trajectory, exploration_offset, trajectory
 from .improvement import MeanQ, change
+from .trust_region import TrustRegion, parts
 from . import levenberg_marquardt as lm
 from .levenberg_marquardt import Damping
 from ..design.networks import Controller, QNetwork
@@ -148,6 +149,8 @@ class Learner:
     """At each verification: step, 9-point mean cost, exit Mach at the report point."""
     started: float = field(default_factory=time.time)
     """Wall clock at construction, s (for the closing log line only)."""
+    trust: TrustRegion | None = field(default=None, init=False)
+    """The radii and the steps on trial (``online.improvement.rule: trust_region``)."""
 
     def __post_init__(self):
         self._rows = [SampleRows() for _ in self.q_networks]
@@ -160,6 +163,8 @@ class Learner:
         self.point_inlets = self.plant.inlet(*self.config.verification.points())
         self.point_noise = self.model_error.check_noise(len(self.point_inlets))
         self.progress = Progress(range(self.steps), self.steps, f"[{self.name}] step", every=2.0)
+        if self.config.online.improvement.rule == "trust_region":
+            self.trust = TrustRegion.of(self.config, len(self.controllers))
 
     def start(self) -> Learner:
         """Check the controllers as given on the 9 points (the run's "before"); draws
@@ -258,7 +263,32 @@ class Learner:
         lm.fit(q.theta, x, y, q.HIDDEN, self.damping[sensor], self.config.online.batch_iterations)
 
     # -- policy improvement: steepest descent on Q (Eqs. 11-12) -----------------------
-    def improve(self, sensor: int, states: np.ndarray) -> dict:
+    def period_parts(self, length: int) -> list[int]:
+        """An evaluation period of ``length`` passes as the parts after each of which the
+        case fits and calls :meth:`improvement`: the whole period, or with the trust
+        region [evaluation, trial] (``trust_region.parts``)."""
+        if self.trust is None:
+            return [length]
+        return parts(length, self.config.online.improvement.trust_region.trial_share)
+
+    def improvement(self, sensor: int, states: np.ndarray, last: bool) -> dict | None:
+        """The improvement at the end of one part of a period (:meth:`period_parts`), on
+        its states so far; None where the part records none. Every rule but the trust
+        region has one part: the step of :meth:`improve`. The trust region's first part
+        puts a step on trial, its last judges it (``trust_region.py``)."""
+        if self.trust is None:
+            return self.improve(sensor, states)
+        controller = self.controllers[sensor]
+        if not last:
+            old = controller.theta.copy()
+            details = self.improve(sensor, states, self.trust.bound(sensor))
+            self.trust.propose(sensor, controller, self.q_networks[sensor], details, old)
+            return None
+        if sensor not in self.trust.pending:
+            return None
+        return self.trust.judge(sensor, controller, self.q_networks[sensor], states)
+
+    def improve(self, sensor: int, states: np.ndarray, bound: float | None = None) -> dict:
         """Lower the mean Q network output over ``states`` by steepest descent on the
         controller's weights, with an adaptive step and the RMS log-alpha step limit
         (the objective and its gradient: ``improvement.mean_q``).
@@ -270,9 +300,10 @@ class Learner:
         policy's (Eqs. 8-9), and the diagnosis (``online/diagnosis.py``, README "Why
         the improvements stall") found the paper's steps losing on the plant where they
         leave it, the Q network extrapolating optimistically along its own gradient.
+        ``bound`` replaces that reach (the trust region's radius).
         """
         imp = self.config.online.improvement
-        band = math.log1p(self.config.exploration) if imp.rule == "exploration_band" else None
+        band = math.log1p(self.config.exploration) if imp.rule == "exploration_band" else bound
         controller = self.controllers[sensor]
         mean_q = MeanQ(controller, self.q_networks[sensor], states)
         theta = controller.theta.copy()

@@ -29,13 +29,16 @@ def learn(learner: Learner) -> None:
     window = learner.config.online.window
     for sensor in reversed(range(learner.sections)):
         for _ in range(case.improvements_per_sensor):
-            period = []
-            for episode, _ in learner.flight(case.evaluation_steps, explore=sensor):
-                sample = monte_carlo_samples(episode, sensor).get(sensor)
-                if sample is not None:
-                    period.append(sample)
-                    learner.evaluate(sensor, period[-window:])
-            if period:       # no sample: every pass of the period choked upstream of it
-                learner.batch_fit(sensor, period)
-            learner.record_improvement([learner.improve(sensor, period_states(period))]
-                                       if period else [])
+            period, details = [], None
+            parts = learner.period_parts(case.evaluation_steps)   # one, or trust region's two
+            for k, part in enumerate(parts):
+                for episode, _ in learner.flight(part, explore=sensor):
+                    sample = monte_carlo_samples(episode, sensor).get(sensor)
+                    if sample is not None:
+                        period.append(sample)
+                        learner.evaluate(sensor, period[-window:])
+                if period:   # no sample: every pass of the period choked upstream of it
+                    learner.batch_fit(sensor, period)
+                    details = learner.improvement(sensor, period_states(period),
+                                                  k == len(parts) - 1)
+            learner.record_improvement([details] if details is not None else [])

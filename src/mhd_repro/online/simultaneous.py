@@ -27,14 +27,17 @@ def learn(learner: Learner) -> None:
     window = learner.config.online.window
     for _ in range(case.improvements):
         period = {i: [] for i in range(learner.sections)}
-        for episode, explored in learner.flight(case.evaluation_steps):
-            for sensor, sample in monte_carlo_samples(episode, explored).items():
-                period[sensor].append(sample)
-                learner.evaluate(sensor, period[sensor][-window:])
-        # a sensor whose period brought no sample (every pass explored downstream of it;
-        # chance 0.75^150 for sensor 1) keeps its networks
-        for sensor, samples in period.items():
-            if samples:
-                learner.batch_fit(sensor, samples)
-        learner.record_improvement([learner.improve(sensor, period_states(samples))
-                                    for sensor, samples in period.items() if samples])
+        parts = learner.period_parts(case.evaluation_steps)     # one, or trust region's two
+        for k, part in enumerate(parts):
+            for episode, explored in learner.flight(part):
+                for sensor, sample in monte_carlo_samples(episode, explored).items():
+                    period[sensor].append(sample)
+                    learner.evaluate(sensor, period[sensor][-window:])
+            # a sensor whose period brought no sample (every pass explored downstream of
+            # it; chance 0.75^150 for sensor 1) keeps its networks
+            for sensor, samples in period.items():
+                if samples:
+                    learner.batch_fit(sensor, samples)
+            details = [learner.improvement(sensor, period_states(samples), k == len(parts) - 1)
+                       for sensor, samples in period.items() if samples]
+        learner.record_improvement([d for d in details if d is not None])

@@ -29,7 +29,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from ..analysis.baselines import (LABELS, LEVELS, METHODS, PASSES_TO,  # noqa: E402
                                   lower_median, read_budget, read_run)
 from ..analysis.runs import add_run_arguments, parse_runs, read_report_point  # noqa: E402
-from ..cases import NEW_STEP  # noqa: E402
+from ..cases import NEW_STEP, step_of  # noqa: E402
 from .learning import design_and_optimum, mean_and_range, panels, read_curves  # noqa: E402
 from .style import CASE_COLOURS, figure_style, save, target_line  # noqa: E402
 
@@ -37,8 +37,10 @@ COLOURS = {**CASE_COLOURS, **{key: CASE_COLOURS[case] for key, case in NEW_STEP.
            "model_based": "tab:orange", "spsa": "tab:cyan"}
 """The cases keep their colours of the other figures, with either improvement step; red
 is the design's level."""
-LINES = {"model_based": "--", "spsa": "--", **{key: "-." for key in NEW_STEP}}
-"""Baselines dashed, the cases solid with the paper's step, dash-dotted with the band."""
+LINES = {"model_based": "--", "spsa": "--",
+         **{key: {"band": "-.", "trust": ":"}[step_of(key)] for key in NEW_STEP}}
+"""Baselines dashed, the cases solid with the paper's step, dash-dotted with the band,
+dotted with the trust region."""
 MARKS = {0.8: "o", 0.9: "D"}
 """Share of the gap -> the marker at a method's median passes to it (of
 :data:`~mhd_repro.analysis.baselines.LEVELS`; 50% left out: most methods are there at

@@ -1,8 +1,9 @@
-"""The paper's improvement step against the exploration band: ``figures/improvement_step.png``.
+"""The paper's improvement step against ours: ``figures/improvement_step.png``.
 
 One panel per case: the 9-point mean cost J of Eq. 3 from the verification every 30
 passes (no exploration, actual plant) against the passes flown, with the paper's step
-(solid) and with the exploration band (dash-dotted): the mean over seeds as a line, the
+(solid), with the exploration band (dash-dotted) and with the trust region (dotted, in
+black: it is the one that follows the evidence): the mean over seeds as a line, the
 seeds' range shaded; the model-based redesign's mean (orange, dashed) over its 750
 passes as the yardstick; the off-line design's level and the actual plant's optimum
 (means over seeds) as horizontal lines.
@@ -18,7 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-from ..analysis.improvement_step import BAND, METHODS, REFERENCE  # noqa: E402
+from ..analysis.improvement_step import METHODS, OURS, REFERENCE  # noqa: E402
 from ..analysis.runs import add_run_arguments, parse_runs  # noqa: E402
 from ..cases import CASE_KEYS, method_label  # noqa: E402
 from .baselines import COLOURS  # noqa: E402
@@ -35,11 +36,14 @@ def improvement_step_figure(curves) -> plt.Figure:
                                  constrained_layout=True)
         for ax, case in zip(axes, CASE_KEYS):
             name, algorithm, *_ = case_title(case)
-            own = curves[curves.case.isin([case, BAND[case], REFERENCE])]
+            band, trust = OURS[case]
+            own = curves[curves.case.isin([case, *OURS[case], REFERENCE])]
             mean_and_range(ax, curves[curves.case == case], "mean_cost", COLOURS[case],
                            "paper's step (Eqs. 11-12), mean")
-            mean_and_range(ax, curves[curves.case == BAND[case]], "mean_cost",
+            mean_and_range(ax, curves[curves.case == band], "mean_cost",
                            COLOURS[case], "exploration band, mean", ls="-.", alpha=0.08)
+            mean_and_range(ax, curves[curves.case == trust], "mean_cost",
+                           "k", "trust region, mean", ls=":", alpha=0.06)
             mean_and_range(ax, reference, "mean_cost", COLOURS[REFERENCE],
                            f"{method_label(REFERENCE)}, mean", ls="--", alpha=0.0)
             design_and_optimum(ax, own, "mean_cost")
@@ -47,7 +51,7 @@ def improvement_step_figure(curves) -> plt.Figure:
             ax.set_xlabel("passes through the actual plant")
             ax.legend(fontsize=7, loc="upper right")
         axes[0].set_ylabel("9-point mean cost J (Eq. 3), lower is better")
-        fig.suptitle(f"The paper's improvement step against the exploration band, same "
+        fig.suptitle(f"The paper's improvement step against the band and the trust region, same "
                      f"flights, {seeds} seeds: line, mean; shade, range over seeds")
     return fig
 
