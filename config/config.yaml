@@ -141,6 +141,7 @@ baselines:                     # `snakemake baselines` (our addition): simpler u
     alpha: 0.602               # Spall's (1998) exponents
     gamma: 0.101
     stability: 18              # A, 10% of the ~180 gradient estimates (Spall)
+    step_bound: null           # null: Spall's update as written (the shipped rows); b: every update moves each weight by at most b c_k, the fix of the load disturbance's failure (b = 1: README "Why SPSA fails on the load disturbance")
 
 model_errors:                  # `snakemake model_errors` (our addition): every method on each family, the experiment's actual_plant with these values replaced
   reference: {}                # recombination x1.6 alone: the runs of `all` and `baselines`, reused
@@ -156,6 +157,10 @@ sac:                           # `snakemake model_errors` (our addition): SAC fr
   seeds: [0, 1, 2, 3, 4]       # [sac], baselines/sac.py) on the reference family, read at 750 passes and at its end
   passes: 1050                 # about the largest budget whose five seeds fit in 15 min on 2 cores (README "Model errors of several kinds")
   evaluate_every: 150          # passes between checks of its policy on the 9 points
+
+spsa_diagnosis:                # `snakemake model_errors` (our addition): SPSA on a family flown again pass by pass, recorded, and with a bounded update (plots/spsa_diagnosis.py)
+  family: load_disturbance     # where SPSA failed (README "Why SPSA fails on the load disturbance")
+  step_bound: 1.0              # the bounded variant: every update moves each weight by at most this x c_k (chosen on the development seeds from 0.5/1/2/3)
 
 new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "The new improvement step"): the experiment's `online` with these values replaced
   improvement: {rule: exploration_band}   # the step alone: each case keeps the paper's schedule

@@ -291,12 +291,13 @@ def test_the_target_runs_every_method_per_family_and_seed_reusing_the_reference(
     seeds, new = len(flown_seeds(raw)), len(FAMILIES) - 1
     jobs = planned(bare_clone, "model_errors", force=True)
     assert jobs["model_error_online"] == 3 * seeds * new
-    assert jobs["model_error_band"] == 3 * seeds * new
+    assert jobs["model_error_band"] == 6 * seeds * new     # the band and the trust region
     assert jobs["model_error_baseline"] == 2 * seeds * new
     assert jobs["model_error_sac"] == len(raw["sac"]["seeds"])
     # the reference family is the experiment: its runs are those of `all` and `baselines`
     assert jobs["online"] + jobs["seed_online"] == 3 * seeds
-    assert jobs["band_online"] == 3 * seeds and jobs["baseline"] == 2 * seeds
+    assert jobs["band_online"] == 6 * seeds and jobs["baseline"] == 2 * seeds
+    assert jobs["figure_spsa_diagnosis"] == 1
     # the drift's optimum is the sweep's at its end factor, once
     assert jobs["sweep_optimum"] == 1
     in_all = planned(bare_clone, "all", force=True)

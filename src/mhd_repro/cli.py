@@ -44,6 +44,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                        "the baselines against Cases 1-3 at equal passes, over seeds"),
     "plot-baselines": ("mhd_repro.plots.baselines",
                        "9-point cost against passes: Cases 1-3 and the baselines"),
+    "spsa-diagnosis": ("mhd_repro.plots.spsa_diagnosis",
+                       "SPSA flown again pass by pass, recorded, bounded, with its figure"),
     "improvement-step-table": ("mhd_repro.analysis.improvement_step",
                                "the paper's improvement step against the exploration band"),
     "plot-improvement-step": ("mhd_repro.plots.improvement_step",

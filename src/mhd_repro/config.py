@@ -391,6 +391,9 @@ class Spsa:
     alpha: float
     gamma: float
     stability: float
+    step_bound: float | None = None
+    """None: Spall's update as written; b > 0: each update moves every weight by at most
+    b c_k (``baselines/spsa.py``, "Why a step bound")."""
 
 
 @dataclass(frozen=True)

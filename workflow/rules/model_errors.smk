@@ -172,8 +172,60 @@ rule figure_model_errors:
         "--exit-mach-target {params.target} {params.outputs} > {log} 2>&1"
 
 
+# SPSA on the diagnosis's family (config `spsa_diagnosis`) flown again, recorded pass by
+# pass, refused unless it reproduces the family's committed runs, and flown with the
+# bounded update (plots/spsa_diagnosis.py, analysis/spsa_diagnosis.py).
+DIAGNOSED = config.get("spsa_diagnosis", {"family": "load_disturbance", "step_bound": 1.0})
+
+
+rule figure_spsa_diagnosis:
+    message:
+        "SPSA on the {params.family} family, pass by pass, over {params.seeds} seeds: the "
+        "diagnosis figure and the bounded update"
+    input:
+        code=code("plots.spsa_diagnosis"),
+        metrics=[f"{model_error_run_dir(s, DIAGNOSED['family'], 'spsa')}/metrics.json"
+                 for s in SEEDS],
+        references=[f"{model_error_run_dir(s, REFERENCE_FAMILY, 'spsa')}/metrics.json"
+                    for s in SEEDS],
+        designs=[seed_design(s) for s in SEEDS],
+        optimum=lambda w: family_optimum(DIAGNOSED["family"]),
+    output:
+        figure=report("figures/spsa_load_diagnosis.png", caption="../report/spsa_diagnosis.rst",
+                      category="On-line learning", subcategory="Model errors"),
+        gaps=f"{MODEL_ERRORS_DIR}/spsa_diagnosis/gaps.csv",
+        summary=f"{MODEL_ERRORS_DIR}/spsa_diagnosis/gap_summary.csv",
+        by_load=f"{MODEL_ERRORS_DIR}/spsa_diagnosis/by_load.csv",
+    params:
+        family=DIAGNOSED["family"],
+        seeds=len(SEEDS),
+        overrides=" ".join(f"--set {item}" for item in section_overrides(
+            "actual_plant", FAMILIES[DIAGNOSED["family"]])),
+        runs=" ".join(f"--run {s} {seed_design(s)} "
+                      f"{model_error_run_dir(s, DIAGNOSED['family'], 'spsa')}/metrics.json"
+                      for s in SEEDS),
+        references=" ".join(f"--reference {s} "
+                            f"{model_error_run_dir(s, REFERENCE_FAMILY, 'spsa')}/metrics.json"
+                            for s in SEEDS),
+        held_out=HELD_OUT,
+        bound=DIAGNOSED["step_bound"],
+        config_file=CONFIG_FILE,
+        values=instance_sections("plots.spsa_diagnosis", MAIN_SEED,
+                                 extra=family_items(DIAGNOSED["family"], "spsa"), cases=[]),
+    log:
+        "logs/model_errors/spsa_diagnosis.log",
+    benchmark:
+        "benchmarks/model_errors/spsa_diagnosis.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro spsa-diagnosis --config {params.config_file} "
+        "{params.overrides} {params.runs} {params.references} {params.held_out} "
+        "--optimum-dir $(dirname {input.optimum}) --step-bound {params.bound} "
+        "--out-dir $(dirname {output.gaps}) --figure {output.figure} > {log} 2>&1"
+
+
 rule model_errors:
     input:
         rules.model_error_table.output,
         rules.figure_model_errors.output,
+        rules.figure_spsa_diagnosis.output,
     localrule: True

@@ -237,6 +237,7 @@ properties:
           alpha: {$ref: "#/definitions/positive"}
           gamma: {$ref: "#/definitions/nonnegative"}
           stability: {$ref: "#/definitions/nonnegative"}
+          step_bound: {oneOf: [{type: "null"}, {$ref: "#/definitions/positive"}]}
   model_errors:
     # `snakemake model_errors`: each family is the experiment with these actual_plant keys
     # replaced (the workflow applies them and checks the result). A family's name is its
@@ -273,6 +274,14 @@ properties:
       seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
       passes: {type: integer, minimum: 1}
       evaluate_every: {type: integer, minimum: 1}
+  spsa_diagnosis:
+    # `snakemake model_errors`: SPSA's diagnosis on one family (plots/spsa_diagnosis.py).
+    type: object
+    additionalProperties: false
+    required: [family, step_bound]
+    properties:
+      family: {type: string}
+      step_bound: {$ref: "#/definitions/positive"}
   new_step:
     # Keys of the `online` section, replaced in the new-step runs (`snakemake baselines`);
     # the workflow applies them to the experiment's config and checks the result.
