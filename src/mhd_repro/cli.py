@@ -40,6 +40,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "a baseline (model-based redesign or SPSA) over Case 1's 750 passes"),
     "sac": ("mhd_repro.baselines.sac",
             "SAC (Stable-Baselines3, optional) from scratch on the channel environment"),
+    "warm-rl": ("mhd_repro.baselines.warm_rl",
+                "SAC or TD3 (Stable-Baselines3) warm-started from the off-line design"),
     "baseline-table": ("mhd_repro.analysis.baselines",
                        "the baselines against Cases 1-3 at equal passes, over seeds"),
     "plot-baselines": ("mhd_repro.plots.baselines",
