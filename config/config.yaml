@@ -158,6 +158,12 @@ sac:                           # `snakemake model_errors` (our addition): SAC fr
   passes: 1050                 # about the largest budget whose five seeds fit in 15 min on 2 cores (README "Model errors of several kinds")
   evaluate_every: 150          # passes between checks of its policy on the 9 points
 
+warm_rl:                       # `snakemake model_errors` (our addition): SAC and TD3 started from the seed's off-line design (baselines/warm_rl.py,
+  agents: [sac, td3]           # the optional extra [sac]) on the reference family, at Case 1's budget (README "Warm-started deep RL")
+  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # the development seeds
+  passes: 750
+  evaluate_every: 150
+
 spsa_diagnosis:                # `snakemake model_errors` (our addition): SPSA on a family flown again pass by pass, recorded, and with a bounded update (plots/spsa_diagnosis.py)
   family: load_disturbance     # where SPSA failed (README "Why SPSA fails on the load disturbance")
   step_bound: 1.0              # the bounded variant: every update moves each weight by at most this x c_k (chosen on the development seeds from 0.5/1/2/3)

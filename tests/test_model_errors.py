@@ -294,6 +294,8 @@ def test_the_target_runs_every_method_per_family_and_seed_reusing_the_reference(
     assert jobs["model_error_band"] == 6 * seeds * new     # the band and the trust region
     assert jobs["model_error_baseline"] == 2 * seeds * new
     assert jobs["model_error_sac"] == len(raw["sac"]["seeds"])
+    assert jobs["model_error_warm_rl"] == len(raw["warm_rl"]["agents"]) * len(
+        raw["warm_rl"]["seeds"])
     # the reference family is the experiment: its runs are those of `all` and `baselines`
     assert jobs["online"] + jobs["seed_online"] == 3 * seeds
     assert jobs["band_online"] == 6 * seeds and jobs["baseline"] == 2 * seeds

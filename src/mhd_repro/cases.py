@@ -69,9 +69,12 @@ PAPER_TABLE_I = {"p1": 20.0, "q1": 1.0e-5, "r1": 0.005, "r2": 25.0}
 
 
 BASELINES = {"model_based": "model-based redesign", "spsa": "SPSA (model-free)"}
-OFF_THE_SHELF = {"sac": "SAC (Stable-Baselines3, from scratch)"}
-"""Off-the-shelf deep RL agents through the Gymnasium environment (baselines/sac.py):
-rows of the model-error table, on the reference family."""
+OFF_THE_SHELF = {"sac": "SAC (Stable-Baselines3, from scratch)",
+                 "warm_sac": "SAC (Stable-Baselines3, from the design)",
+                 "warm_td3": "TD3 (Stable-Baselines3, from the design)"}
+"""Off-the-shelf deep RL agents through the Gymnasium environment, from scratch
+(baselines/sac.py) and started from the off-line design (baselines/warm_rl.py): rows of
+the model-error table, on the reference family."""
 """The baselines at equal passes (``baselines/``): method name (configs, paths, the
 command line) -> the tables' row name."""
 

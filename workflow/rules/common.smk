@@ -4,7 +4,7 @@ from pathlib import Path
 import yaml
 
 try:
-    from mhd_repro.cases import CASE_KEYS, CASES, NEW_STEP, STEPS, step_of
+    from mhd_repro.cases import CASE_KEYS, CASES, NEW_STEP, STEPS, method_label, step_of
     from mhd_repro.code_inputs import code_inputs, declared_sections
     from mhd_repro.config import from_mapping, override, section_overrides
 except ImportError as err:

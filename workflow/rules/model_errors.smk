@@ -120,6 +120,45 @@ rule model_error_sac:
         "> {log} 2>&1"
 
 
+# SAC and TD3 started from the seed's off-line design on the reference family
+# (baselines/warm_rl.py): the optional extra [sac], as model_error_sac. torch on the CPU's
+# own MKL branch (--native-torch): 3x faster than the portable pins, and these rows are
+# the same on one machine only either way (Stable-Baselines3 takes no pin).
+rule model_error_warm_rl:
+    message:
+        "{params.label}, seed {wildcards.seed}: pre-trained on the nominal model, then "
+        "{params.passes} passes through the actual plant"
+    input:
+        code=code("baselines.warm_rl"),
+        design=lambda w: seed_design(w.seed),
+        optimum=rules.optimum.output.metrics,
+        optimum_currents=rules.optimum.output.currents,
+    output:
+        metrics=f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{{seed}}/warm_{{agent}}/metrics.json",
+        agent=f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{{seed}}/warm_{{agent}}/agent.zip",
+    wildcard_constraints:
+        agent="sac|td3",
+    params:
+        label=lambda w: method_label(f"warm_{w.agent}"),
+        config_file=CONFIG_FILE,
+        passes=WARM_RL["passes"],
+        every=WARM_RL["evaluate_every"],
+        overrides=lambda w: instance_overrides(w.seed),
+        values=lambda w: instance_sections("baselines.warm_rl", w.seed, cases=[]),
+        outputs=output_options,
+    resources:
+        cpus_per_task=1, mem_mb=2000, runtime=30,
+    log:
+        "logs/model_errors/reference/seed{seed}/warm_{agent}.log",
+    benchmark:
+        "benchmarks/model_errors/reference/seed{seed}/warm_{agent}.tsv"
+    shell:
+        "NUMBA_NUM_THREADS=1 python -m mhd_repro warm-rl --agent {wildcards.agent} "
+        "--native-torch --config {params.config_file} {params.overrides} "
+        "--design {input.design} --optimum-dir $(dirname {input.optimum}) --passes {params.passes} "
+        "--evaluate-every {params.every} {params.outputs} > {log} 2>&1"
+
+
 rule model_error_table:
     message:
         "Model errors table: gap closed at 150, 300, 750 passes and exit Mach per family "

@@ -11,11 +11,20 @@ MODEL_ERROR_METHODS = list(CASE_KEYS) + NEW_STEP_METHODS + BASELINE_METHODS
 # SAC from scratch (baselines/sac.py, the optional extra [sac]) on the reference family.
 SAC = config.get("sac", {"seeds": [], "passes": 750, "evaluate_every": 150})
 SAC_SEEDS = sorted(int(s) for s in SAC["seeds"])
+# SAC and TD3 from the off-line design (baselines/warm_rl.py) on the reference family.
+WARM_RL = config.get("warm_rl", {"agents": [], "seeds": [], "passes": 750,
+                                 "evaluate_every": 150})
+WARM_RL_SEEDS = sorted(int(s) for s in WARM_RL["seeds"])
+WARM_RL_METHODS = [f"warm_{agent}" for agent in WARM_RL["agents"]]
+DEEP_RL_METHODS = ["sac", *WARM_RL_METHODS]
+"""The deep-RL rows: flown on the reference family alone, in its own directory."""
 MODEL_ERROR_RUNS = ([(s, family, m) for family in FAMILIES for s in SEEDS
                      for m in MODEL_ERROR_METHODS]
-                    + [(s, REFERENCE_FAMILY, "sac") for s in SAC_SEEDS])
+                    + [(s, REFERENCE_FAMILY, "sac") for s in SAC_SEEDS]
+                    + [(s, REFERENCE_FAMILY, m) for m in WARM_RL_METHODS
+                       for s in WARM_RL_SEEDS])
 """Every run of the map: (seed, family, method); the reference's are the runs of `all`
-and `baselines`, and SAC's."""
+and `baselines`, SAC's and the warm-started agents'."""
 
 
 def family_items(family, method):
@@ -42,8 +51,8 @@ def family_optimum_currents(family):
 
 
 def model_error_run_dir(seed, family, method):
-    if family == REFERENCE_FAMILY and method == "sac":
-        return f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{seed}/sac"
+    if family == REFERENCE_FAMILY and method in DEEP_RL_METHODS:
+        return f"{MODEL_ERRORS_DIR}/{REFERENCE_FAMILY}/seed{seed}/{method}"
     if family == REFERENCE_FAMILY:
         return baseline_run_dir(seed, method)
     return f"{MODEL_ERRORS_DIR}/{family}/seed{seed}/{method}"

@@ -274,6 +274,16 @@ properties:
       seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
       passes: {type: integer, minimum: 1}
       evaluate_every: {type: integer, minimum: 1}
+  warm_rl:
+    # `snakemake model_errors`: SAC and TD3 from the off-line design (baselines/warm_rl.py).
+    type: object
+    additionalProperties: false
+    required: [agents, seeds, passes, evaluate_every]
+    properties:
+      agents: {type: array, items: {enum: [sac, td3]}, uniqueItems: true}
+      seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
+      passes: {type: integer, minimum: 1}
+      evaluate_every: {type: integer, minimum: 1}
   spsa_diagnosis:
     # `snakemake model_errors`: SPSA's diagnosis on one family (plots/spsa_diagnosis.py).
     type: object

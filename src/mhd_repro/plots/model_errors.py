@@ -26,13 +26,14 @@ from .. import outputs  # noqa: E402
 from ..analysis.model_errors import (BUDGET, FAMILIES, FAMILY_LABELS, METHODS,  # noqa: E402
                                      add_run_arguments, parse_runs, read_run)
 from ..analysis.runs import read_metrics  # noqa: E402
-from ..cases import gap_closed, method_label  # noqa: E402
+from ..cases import OFF_THE_SHELF, gap_closed, method_label  # noqa: E402
 from .baselines import COLOURS as METHOD_COLOURS  # noqa: E402
 from .baselines import LINES, mark_passes, marks_legend, median_passes  # noqa: E402
 from .style import figure_style, save  # noqa: E402
 
-COLOURS = {**METHOD_COLOURS, "sac": "tab:brown"}
-"""The methods' colours of figures/baselines.png; SAC brown."""
+COLOURS = {**METHOD_COLOURS, "sac": "tab:brown", "warm_sac": "peru", "warm_td3": "tab:olive"}
+"""The methods' colours of figures/baselines.png; SAC brown, the warm-started agents
+lighter."""
 FLOOR = -0.5
 """The curves' axis stops here: SAC from scratch starts far below the design (the map
 and the table give its values)."""
@@ -60,7 +61,8 @@ def map_figure(runs: pd.DataFrame) -> plt.Figure:
     mean, worst = mean.loc[families, methods], worst.loc[families, methods]
     seeds = runs.seed.nunique()
     with figure_style():
-        fig, ax = plt.subplots(figsize=(11, 1.3 + 0.9 * len(families)), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(max(11, 1.05 * len(methods)), 1.3 + 0.9 * len(families)),
+                               constrained_layout=True)
         image = ax.imshow(mean.to_numpy(float), cmap="viridis", vmin=0.0, vmax=1.0,
                           aspect="auto")
         ax.grid(False)
@@ -69,7 +71,7 @@ def map_figure(runs: pd.DataFrame) -> plt.Figure:
             for j, method in enumerate(methods):
                 value = mean.loc[family, method]
                 ax.text(j, i, f"{value:.0%}\nworst {worst.loc[family, method]:.0%}",
-                        ha="center", va="center", fontsize=8,
+                        ha="center", va="center", fontsize=8 if abs(value) < 10 else 6.5,
                         color="black" if value > 0.6 else "white",
                         fontweight="bold" if j == best else "normal")
             ax.add_patch(plt.Rectangle((best - 0.5, i - 0.5), 1, 1, fill=False,
@@ -104,8 +106,9 @@ def curves_figure(curves: pd.DataFrame, runs: pd.DataFrame) -> plt.Figure:
                 ax.plot(mean.index, mean.to_numpy(), color=COLOURS[method],
                         ls=LINES.get(method, "-"), lw=1.3, label=method_label(method))
                 mark_passes(ax, mean, medians[method], COLOURS[method])
-                if mean.max() < FLOOR:
-                    below.append(f"{method_label(method).split(' (')[0]} below the axis: "
+                if mean.min() < FLOOR:
+                    below.append(f"{method_label(method).replace('Stable-Baselines3, ', '')} "
+                                 f"leaves the axis: "
                                  f"{mean.iloc[1]:.0%} at {mean.index[1]} passes, "
                                  f"{mean.iloc[-1]:.0%} at {mean.index[-1]}")
             if below:
@@ -122,11 +125,14 @@ def curves_figure(curves: pd.DataFrame, runs: pd.DataFrame) -> plt.Figure:
         for ax in list(axes.flat)[len(families):]:
             ax.set_visible(False)
         handles = axes.flat[0].get_legend_handles_labels()[0] + marks_legend()
-        fig.legend(handles=handles, loc="outside lower center", ncol=4, frameon=False)
-        sac = curves[curves.method == "sac"].seed.nunique()
+        fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False,
+                   fontsize=7)
+        fewer = ", ".join(f"{method_label(m).replace('Stable-Baselines3, ', '')}: {n}"
+                          for m in OFF_THE_SHELF
+                          if (n := curves[curves.method == m].seed.nunique()))
         fig.suptitle(f"Gap closed against passes per model-error family, mean over {seeds} "
-                     f"seeds{f' (SAC: {sac})' if sac else ''}; grey line: {BUDGET} passes; "
-                     f"axis cut at {FLOOR:.0%}")
+                     f"seeds; grey line: {BUDGET} passes; axis cut at {FLOOR:.0%}"
+                     f"{chr(10) + 'seeds flown by the deep-RL agents: ' + fewer if fewer else ''}")
     return fig
 
 
