@@ -2,8 +2,8 @@
 
 One panel per case: the 9-point mean cost J of Eq. 3 from the verification every 30
 passes (no exploration, actual plant) against the passes flown, with the paper's step
-(solid), with the exploration band (dash-dotted) and with the trust region (dotted, in
-black: it is the one that follows the evidence): the mean over seeds as a line, the
+(solid), with the exploration band (dash-dotted) and with the trust region (long dashes,
+in black: it is the one that follows the evidence; the optimum is black dotted): the mean over seeds as a line, the
 seeds' range shaded; the model-based redesign's mean (orange, dashed) over its 750
 passes as the yardstick; the off-line design's level and the actual plant's optimum
 (means over seeds) as horizontal lines.
@@ -43,7 +43,7 @@ def improvement_step_figure(curves) -> plt.Figure:
             mean_and_range(ax, curves[curves.case == band], "mean_cost",
                            COLOURS[case], "exploration band, mean", ls="-.", alpha=0.08)
             mean_and_range(ax, curves[curves.case == trust], "mean_cost",
-                           "k", "trust region, mean", ls=":", alpha=0.06)
+                           "k", "trust region, mean", ls=(0, (6, 2)), alpha=0.06)
             mean_and_range(ax, reference, "mean_cost", COLOURS[REFERENCE],
                            f"{method_label(REFERENCE)}, mean", ls="--", alpha=0.0)
             design_and_optimum(ax, own, "mean_cost")
