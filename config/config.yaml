@@ -163,6 +163,9 @@ warm_rl:                       # `snakemake model_errors` (our addition): SAC an
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # the development seeds
   passes: 750
   evaluate_every: 150
+  families:                    # on each other family of model_errors (gym_env.py flies its draws)
+    agents: [sac]
+    seeds: [0, 1, 2, 3, 4]
 
 spsa_diagnosis:                # `snakemake model_errors` (our addition): SPSA on a family flown again pass by pass, recorded, and with a bounded update (plots/spsa_diagnosis.py)
   family: load_disturbance     # where SPSA failed (README "Why SPSA fails on the load disturbance")

@@ -232,3 +232,80 @@ def test_unknown_agent_options_are_refused(config):
         ChannelEnv(config, observation="scaled")
     with pytest.raises(ValueError, match="unknown action 'alpha'"):
         ChannelEnv(config, action="alpha")
+
+
+# --- the model-error families (physics/model_error.py) in the environment ---------------
+LOAD = "actual_plant.load_factor_spread=0.1"
+NOISE = "actual_plant.sensor_noise=[0.02,0.01,0.01,0.2]"
+DRIFT = ("actual_plant.recombination_drift=0.4", "actual_plant.drift_passes=6")
+
+
+def _passes(env, count, action, seed=5):
+    """``count`` trajectory passes from a seeded reset: [(raw observations, rewards, info)]."""
+    runs = [episode(env, action, seed=seed)]
+    return runs + [episode(env, action) for _ in range(count - 1)]
+
+
+@pytest.mark.parametrize("overrides", [(LOAD,), DRIFT])
+def test_each_pass_flies_the_familys_plant_of_that_pass(overrides):
+    """Pass p of the trajectory flies ModelError.flight_plant(p): the leg's load, or the
+    drift's factor at p; the same action on the reference's plant gives other rewards."""
+    from mhd_repro.physics.model_error import ModelError
+
+    family = load_config(None, list(overrides))
+    passes = 2 * family.online.leg_steps + 2          # into the third leg
+    env = ChannelEnv(family, "actual", "trajectory", passes=passes)
+    action = np.log(20.0) + uniform_log_alpha()
+    runs = _passes(env, passes, action)
+    errors = ModelError(family, passes)
+    reference = Plant(family, "actual")
+    differs = 0
+    for p in (0, 1, family.online.leg_steps, passes - 1):
+        _, rewards, info = runs[p]
+        for plant, expect_same in ((errors.flight_plant(p), True), (reference, False)):
+            _, own, _ = episode(_fixed(plant, family), action, options={
+                "altitude_km": info["altitude_km"], "mach": info["mach"]})
+            if expect_same:
+                np.testing.assert_array_equal(rewards, own)
+            else:
+                differs += not np.array_equal(rewards, own)
+    assert differs >= 3
+
+
+def _fixed(plant, config):
+    """An environment that flies ``plant`` at a given condition (the reference's code path)."""
+    env = ChannelEnv(config, "nominal", "envelope")
+    env.plant = env._episode_plant = plant
+    return env
+
+
+def test_sensors_read_the_familys_noise_and_the_plant_flies_the_true_state(config):
+    """With sensor noise, each raw observation is the noiseless run's state times the
+    family's draw for that pass and sensor; the rewards (the plant's) do not change."""
+    from mhd_repro.physics.model_error import ModelError
+
+    noisy = load_config(None, [NOISE])
+    action = np.log(20.0) + uniform_log_alpha()
+    with_noise = _passes(ChannelEnv(noisy, "actual", "trajectory", passes=3), 3, action)
+    without = _passes(ChannelEnv(config, "actual", "trajectory"), 3, action)
+    draws = ModelError(noisy, 3).flight_noise(3)                      # (passes, sensors, 4)
+    for p, ((obs_n, rew_n, _), (obs, rew, _)) in enumerate(zip(with_noise, without)):
+        np.testing.assert_array_equal(rew_n, rew)
+        np.testing.assert_allclose(obs_n, obs * draws[p, :len(obs)], rtol=1e-15)
+        assert not np.allclose(obs_n, obs)
+
+
+def test_the_familys_draws_restart_with_a_seeded_reset_and_end_with_its_passes():
+    family = load_config(None, [LOAD, NOISE])
+    env = ChannelEnv(family, "actual", "trajectory", passes=2)
+    action = np.log(20.0) + uniform_log_alpha()
+    first = _passes(env, 2, action)
+    again = _passes(env, 2, action)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+    with pytest.raises(ValueError, match="built for passes=2"):
+        env.reset()
+    with pytest.raises(ValueError, match="needs passes=N"):
+        ChannelEnv(family, "actual", "trajectory")
+    ChannelEnv(family, "nominal", "trajectory")       # the nominal model has no family

@@ -15,6 +15,7 @@ from gymnasium import spaces
 from .config import Config, load_config
 from .online.flight import Trajectory, trajectory
 from .design.networks import N_BASIS, basis_currents, gaussian_basis
+from .physics.model_error import ModelError
 from .physics.plant import Plant, mach_number
 
 ALPHA_MIN = 1e-3
@@ -58,8 +59,19 @@ class ChannelEnv(gymnasium.Env):
     choke penalty where the flow chokes) sit in the last step. An episode terminates at
     the exit or at a choke; it is never truncated.
 
+    passes : int or None
+        With ``plant="actual"`` and a model-error family in the config
+        (``actual_plant``: sensor noise, a recombination drift, a load per leg;
+        ``physics/model_error.py``), the flight's length in passes, for the family's draws:
+        the trajectory's pass p flies ``ModelError.flight_plant(p)`` and its sensors read
+        w x the family's noise of that pass (the plant flies the true w); a condition given
+        in ``options`` or drawn over the envelope flies the plant the verification flies.
+        A seeded reset restarts the family's draws with the flight. Without a family
+        (the reference: recombination x factor alone) nothing changes and nothing is drawn.
+
     ``reset(options={"altitude_km": a, "mach": m})`` flies that condition (inside the
-    envelope) instead. Info: "altitude_km", "mach", "section" (the section the next action
+    envelope) instead; ``"readings_noise"`` (sensors, 4) may be added to read its sensors
+    with that multiplicative noise (the verification's draw, :meth:`verification_noise`). Info: "altitude_km", "mach", "section" (the section the next action
     sets, 0-3; after the last step the number of sections flown); each step adds
     "currents" (25,) A/m^2 and "choked", at a choke "x_choke" (m from the inlet), and at
     the end "exit_mach" (at the exit, or M_choke).
@@ -75,9 +87,13 @@ class ChannelEnv(gymnasium.Env):
 
     def __init__(self, config: Config | str | Path | None = None, plant: str = "nominal",
                  flight: str = "envelope", observation: str = "raw",
-                 action: str = "log_alpha"):
+                 action: str = "log_alpha", passes: int | None = None):
         self.config = config if isinstance(config, Config) else load_config(config)
         self.plant = Plant(self.config, plant)
+        self._passes = passes
+        self._errors = (self._model_error() if plant == "actual"
+                        and self.config.actual_plant.departures else None)
+        self._episode_plant, self._noise, self._pass = self.plant, None, 0
         for name, value, known in (("flight", flight, self.FLIGHTS),
                                    ("observation", observation, self.OBSERVATIONS),
                                    ("action", action, self.ACTIONS)):
@@ -104,13 +120,44 @@ class ChannelEnv(gymnasium.Env):
         self._time_step = 0
         self._done = True   # no episode until reset()
 
+    def _model_error(self) -> ModelError:
+        if self._passes is None or self._passes < 1:
+            raise ValueError("the actual plant with a model-error family needs passes=N, "
+                             "the flight's length, for the family's draws")
+        return ModelError(self.config, self._passes)
+
+    @property
+    def model_error(self) -> ModelError | None:
+        """The model-error family's draws (None without one)."""
+        return self._errors
+
+    def verification_noise(self, points: int) -> np.ndarray | None:
+        """(points, sensors, 4) the verification's readings' noise, or None."""
+        return None if self._errors is None else self._errors.check_noise(points)
+
+    def _episode(self, options: dict | None) -> None:
+        """The plant this episode flies and its readings' noise (the model-error family's)."""
+        if self._errors is None:
+            return
+        if options or self.flight == "envelope":
+            self._episode_plant = self._errors.verification_plant
+            self._noise = None if not options else options.get("readings_noise")
+            return
+        if self._pass >= self._passes:
+            raise ValueError(f"pass {self._pass + 1} of a flight built for passes="
+                             f"{self._passes}: the model-error family's draws end there")
+        self._episode_plant = self._errors.flight_plant(self._pass)
+        noise = self._errors.flight_noise(1)
+        self._noise = None if noise is None else noise[0]
+        self._pass += 1
+
     def _condition(self, options: dict | None) -> tuple[float, float]:
         """(altitude km, Mach) of this episode."""
         env = self.config.envelope
         if options:
-            if set(options) != {"altitude_km", "mach"}:
-                raise ValueError("options must give exactly 'altitude_km' and 'mach', "
-                                 f"got {sorted(options)}")
+            if set(options) - {"readings_noise"} != {"altitude_km", "mach"}:
+                raise ValueError("options must give exactly 'altitude_km' and 'mach' "
+                                 f"(and optionally 'readings_noise'), got {sorted(options)}")
             for key, unit in (("altitude_km", " km"), ("mach", "")):
                 lo, hi = getattr(env, key)
                 if not lo <= options[key] <= hi:
@@ -132,19 +179,24 @@ class ChannelEnv(gymnasium.Env):
         super().reset(seed=seed)
         if seed is not None:
             self._trajectory = None   # a seeded reset restarts the flight
+            if self._errors is not None:
+                self._errors, self._pass = self._model_error(), 0
         self._altitude, self._mach = self._condition(options)
-        self._state = self.plant.inlet(self._altitude, self._mach)
+        self._episode(options)
+        self._state = self._episode_plant.inlet(self._altitude, self._mach)
         self._section, self._done = 0, False
         return self._observe(self._state[0]), self._info()
 
     def _observe(self, w: np.ndarray) -> np.ndarray:
         """The observation of state ``w`` (4,) read at sensor ``self._section``."""
         if self.observation == "raw":
-            return w.copy()
+            return w.copy() if self._noise is None else w * self._noise[self._section]
         onehot = np.zeros(self.sections)
         if self._section < self.sections and not self._done:
             onehot[self._section] = 1.0
         row = min(self._section, self.sections)
+        if self._noise is not None:
+            w = w * self._noise[row]                 # the sensor's reading
         z = np.clip((np.log(w) - self._mean[row]) / self._sd[row], -self.CLIP, self.CLIP)
         return np.r_[z, onehot]
 
@@ -163,18 +215,18 @@ class ChannelEnv(gymnasium.Env):
             lo, hi = self._log_alpha_box
             z = lo + (z + 1.0) * 0.5 * (hi - lo)
         currents = basis_currents(z[None], self._basis, self.config.limits.current_max)
-        state, utility, choked, x_choke = self.plant.section(self._state, currents,
-                                                              self._section)
+        plant = self._episode_plant
+        state, utility, choked, x_choke = plant.section(self._state, currents, self._section)
         if choked[0]:
             # the section's own pass again, for the state where it choked
-            state = self.plant.propagate(self._state, currents).choke_state
+            state = plant.propagate(self._state, currents).choke_state
         self._state, self._section = state, self._section + 1
         terminated = self._done = bool(choked[0]) or self._section == self.sections
         info = {**self._info(), "currents": currents[0], "choked": bool(choked[0])}
         if choked[0]:
             info["x_choke"] = float(x_choke[0])
         if terminated:
-            info["exit_mach"] = float(mach_number(state[0], self.plant.gamma))
+            info["exit_mach"] = float(mach_number(state[0], plant.gamma))
         return self._observe(state[0]), float(-utility[0]), terminated, False, info
 
 

@@ -121,9 +121,9 @@ rule model_error_sac:
 
 
 # SAC and TD3 started from the seed's off-line design on the reference family
-# (baselines/warm_rl.py): the optional extra [sac], as model_error_sac. torch on the CPU's
-# own MKL branch (--native-torch): 3x faster than the portable pins, and these rows are
-# the same on one machine only either way (Stable-Baselines3 takes no pin).
+# (baselines/warm_rl.py): the optional extra [sac], as model_error_sac. torch keeps the
+# portability pins: --native-torch is 1.9-3.2x faster, but its bits follow the CPU, and
+# under the pins SAC's rows from a machine without AVX-512 reproduced bit for bit on one with it.
 rule model_error_warm_rl:
     message:
         "{params.label}, seed {wildcards.seed}: pre-trained on the nominal model, then "
@@ -154,9 +154,38 @@ rule model_error_warm_rl:
         "benchmarks/model_errors/reference/seed{seed}/warm_{agent}.tsv"
     shell:
         "NUMBA_NUM_THREADS=1 python -m mhd_repro warm-rl --agent {wildcards.agent} "
-        "--native-torch --config {params.config_file} {params.overrides} "
-        "--design {input.design} --optimum-dir $(dirname {input.optimum}) --passes {params.passes} "
+        "--config {params.config_file} {params.overrides} --design {input.design} "
+        "--optimum-dir $(dirname {input.optimum}) --passes {params.passes} "
         "--evaluate-every {params.every} {params.outputs} > {log} 2>&1"
+
+
+use rule model_error_warm_rl as model_error_warm_rl_family with:
+    message:
+        "Model error {wildcards.family}, seed {wildcards.seed}: {params.label}, pre-trained on "
+        "the nominal model, then {params.passes} passes through the actual plant"
+    input:
+        code=code("baselines.warm_rl"),
+        design=lambda w: seed_design(w.seed),
+        optimum=lambda w: family_optimum(w.family),
+        optimum_currents=lambda w: family_optimum_currents(w.family),
+    output:
+        metrics=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/warm_{{agent}}/metrics.json",
+        agent=f"{MODEL_ERRORS_DIR}/{{family}}/seed{{seed}}/warm_{{agent}}/agent.zip",
+    params:
+        label=lambda w: method_label(f"warm_{w.agent}"),
+        config_file=CONFIG_FILE,
+        passes=WARM_RL["passes"],
+        every=WARM_RL["evaluate_every"],
+        overrides=lambda w: instance_overrides(
+            w.seed, extra=family_items(w.family, f"warm_{w.agent}")),
+        values=lambda w: instance_sections("baselines.warm_rl", w.seed,
+                                           extra=family_items(w.family, f"warm_{w.agent}"),
+                                           cases=[]),
+        outputs=output_options,
+    log:
+        "logs/model_errors/{family}/seed{seed}/warm_{agent}.log",
+    benchmark:
+        "benchmarks/model_errors/{family}/seed{seed}/warm_{agent}.tsv"
 
 
 rule model_error_table:

@@ -16,13 +16,17 @@ WARM_RL = config.get("warm_rl", {"agents": [], "seeds": [], "passes": 750,
                                  "evaluate_every": 150})
 WARM_RL_SEEDS = sorted(int(s) for s in WARM_RL["seeds"])
 WARM_RL_METHODS = [f"warm_{agent}" for agent in WARM_RL["agents"]]
+WARM_RL_FAMILIES = WARM_RL.get("families", {"agents": [], "seeds": []})
+WARM_RL_FAMILY_METHODS = [f"warm_{agent}" for agent in WARM_RL_FAMILIES["agents"]]
 DEEP_RL_METHODS = ["sac", *WARM_RL_METHODS]
 """The deep-RL rows: flown on the reference family alone, in its own directory."""
 MODEL_ERROR_RUNS = ([(s, family, m) for family in FAMILIES for s in SEEDS
                      for m in MODEL_ERROR_METHODS]
                     + [(s, REFERENCE_FAMILY, "sac") for s in SAC_SEEDS]
                     + [(s, REFERENCE_FAMILY, m) for m in WARM_RL_METHODS
-                       for s in WARM_RL_SEEDS])
+                       for s in WARM_RL_SEEDS]
+                    + [(int(s), family, m) for family in NEW_FAMILIES
+                       for m in WARM_RL_FAMILY_METHODS for s in WARM_RL_FAMILIES["seeds"]])
 """Every run of the map: (seed, family, method); the reference's are the runs of `all`
 and `baselines`, SAC's and the warm-started agents'."""
 

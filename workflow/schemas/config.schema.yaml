@@ -284,6 +284,13 @@ properties:
       seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
       passes: {type: integer, minimum: 1}
       evaluate_every: {type: integer, minimum: 1}
+      families:
+        type: object
+        additionalProperties: false
+        required: [agents, seeds]
+        properties:
+          agents: {type: array, items: {enum: [sac, td3]}, uniqueItems: true}
+          seeds: {type: array, items: {type: integer, minimum: 0}, uniqueItems: true}
   spsa_diagnosis:
     # `snakemake model_errors`: SPSA's diagnosis on one family (plots/spsa_diagnosis.py).
     type: object

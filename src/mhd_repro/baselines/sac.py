@@ -33,6 +33,7 @@ from ..design.closed_loop import exit_mach, rollout
 from ..design.offline import load_design
 from ..gym_env import ChannelEnv
 from ..online.results import add_optimum, check_optimum_plant
+from ..physics.model_error import ModelError
 from ..physics.plant import Plant
 from ..progress import log
 
@@ -44,19 +45,32 @@ NAME = "sac"
 """The method's name in the run lists (``cases.OFF_THE_SHELF``)."""
 
 
-def environment(config, flight: str = "trajectory") -> ChannelEnv:
-    """The environment as such an agent wants it (module docstring)."""
+def environment(config, flight: str = "trajectory", passes: int = 1) -> ChannelEnv:
+    """The environment as such an agent wants it (module docstring); ``passes``: the
+    flight's length, for a model-error family's draws (``ChannelEnv``)."""
     return ChannelEnv(config, "actual", flight, observation="standardised",
-                      action="normalised")
+                      action="normalised", passes=passes)
+
+
+def verification_plant(config) -> Plant:
+    """The plant the 9 points fly: the actual plant, at a drift's end with a drift
+    (``ModelError.verification_plant``, as the cases' verification)."""
+    return ModelError(config, 1).verification_plant
 
 
 def check_points(model, config) -> dict:
     """The deterministic policy on the 9 points: mean cost J and exit Mach at the report
-    point (as ``Learner.check_points``)."""
+    point (as ``Learner.check_points``: the verification's plant and, with sensor noise,
+    its one draw of readings)."""
     env = environment(config, "envelope")
+    points = list(zip(*config.verification.points()))
+    noise = env.verification_noise(len(points))
     costs, exits = [], []
-    for alt, mach in zip(*config.verification.points()):
-        obs, _ = env.reset(options={"altitude_km": float(alt), "mach": float(mach)})
+    for k, (alt, mach) in enumerate(points):
+        options = {"altitude_km": float(alt), "mach": float(mach)}
+        if noise is not None:
+            options["readings_noise"] = noise[k]
+        obs, _ = env.reset(options=options)
         total, done, info = 0.0, False, {}
         while not done:
             action, _ = model.predict(obs, deterministic=True)
@@ -72,8 +86,10 @@ def check_points(model, config) -> dict:
 def design_check(config, design: Path) -> dict:
     """The seed's off-line design on the 9 points of the actual plant: the gap's start."""
     controllers, _, _ = load_design(config, design)
-    plant = Plant(config, "actual")
-    r = rollout(plant, controllers, plant.inlet(*config.verification.points()))
+    errors = ModelError(config, 1)
+    plant = errors.verification_plant
+    inlets = plant.inlet(*config.verification.points())
+    r = rollout(plant, controllers, inlets, sensor_noise=errors.check_noise(len(inlets)))
     exits = exit_mach(r, plant)
     return {"mean_cost": float(np.mean(r.cost)),
             "report_exit_mach": float(exits[config.verification.report_index()]),
@@ -106,7 +122,7 @@ def run(args) -> int:
     config = load_config(args.config, args.overrides)
     torch.set_num_threads(1)
     started = time.time()
-    check_optimum_plant(Plant(config, "actual"), args.optimum_dir)
+    check_optimum_plant(verification_plant(config), args.optimum_dir)
 
     class Passes(BaseCallback):
         """Stops learning after ``target`` more finished episodes (passes)."""
@@ -119,7 +135,7 @@ def run(args) -> int:
             self.passes += int(np.sum(self.locals["dones"]))
             return self.passes < self.target
 
-    env = environment(config)
+    env = environment(config, passes=args.passes)
     env.reset(seed=config.seed)                 # the flight's draws follow the seed
     model = SAC("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu")
     counter = Passes()
@@ -144,8 +160,10 @@ def run(args) -> int:
                                            "exit_mach": check["exit_mach"]},
                "curve": curve,
                "report_point": {"altitude_km": rp.altitude_km, "mach": rp.mach,
-                                "profiles": {}}}
-    add_optimum(metrics, Plant(config, "actual"), args.optimum_dir)
+                                "profiles": {}},
+               **({"model_error": config.actual_plant.departures}
+                  if config.actual_plant.departures else {})}
+    add_optimum(metrics, verification_plant(config), args.optimum_dir)
     paths = outputs.paths(args, OUTPUTS,
                           Path(f"results/model_errors/reference/seed{config.seed}/sac"))
     paths["metrics"].write_text(json.dumps(metrics, indent=2))

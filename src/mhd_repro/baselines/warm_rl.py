@@ -43,6 +43,7 @@ from ..design.closed_loop import exit_mach, explore, policy_log_alpha, rollout
 from ..design.offline import load_design
 from ..gym_env import ALPHA_MIN, ChannelEnv, log_state_statistics
 from ..online.results import add_optimum, check_optimum_plant
+from ..physics.model_error import ModelError
 from ..physics.plant import Plant
 from ..progress import log
 
@@ -225,14 +226,17 @@ def pretrain_critic(torch, model, data, iterations, rng, bonus=0.0) -> dict:
 
 def points(config, kind, model=None, controllers=None) -> dict:
     """Mean cost and report exit Mach on the 9 points of plant ``kind``: of the model's
-    deterministic policy in the env (``sac.check_points``'s loop), or of the design."""
+    deterministic policy in the env (``sac.check_points``'s loop), or of the design. The
+    actual plant is the verification's (at a drift's end), read without noise."""
     k = config.verification.report_index()
     if controllers is not None:
-        plant = Plant(config, kind)
+        plant = (ModelError(config, 1).verification_plant if kind == "actual"
+                 else Plant(config, kind))
         r = rollout(plant, controllers, plant.inlet(*config.verification.points()))
         return {"mean_cost": float(np.mean(r.cost)),
                 "report_exit_mach": float(exit_mach(r, plant)[k])}
-    env = ChannelEnv(config, kind, "envelope", observation="standardised", action="normalised")
+    env = ChannelEnv(config, kind, "envelope", observation="standardised", action="normalised",
+                     passes=1)
     costs, exits = [], []
     for alt, mach in zip(*config.verification.points()):
         obs, _ = env.reset(options={"altitude_km": float(alt), "mach": float(mach)})
@@ -294,7 +298,7 @@ def build(args, config, torch):
     from .sac import environment
 
     controllers, _, _ = load_design(config, args.design)
-    env = environment(config)
+    env = environment(config, passes=getattr(args, "passes", 1))
     env.reset(seed=config.seed)                 # the flight's draws follow the seed
     sd, shape = exploration_sd(config), env.action_space.shape
     rate = args.learning_rate or LEARNING_RATES[args.agent]
@@ -340,11 +344,11 @@ def run(args) -> int:
     check_arguments(args)
     config = load_config(args.config, args.overrides)
     started = time.time()
-    check_optimum_plant(Plant(config, "actual"), args.optimum_dir)
     torch, torch_settings = load_torch(args.native_torch)
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from .sac import check_points, design_check
+    from .sac import check_points, design_check, verification_plant
+    check_optimum_plant(verification_plant(config), args.optimum_dir)
 
     class Passes(BaseCallback):
         """Stops learning after ``target`` finished episodes (passes), as sac.py's."""
@@ -381,8 +385,10 @@ def run(args) -> int:
                                                "exit_mach")},
                "curve": curve,
                "report_point": {"altitude_km": rp.altitude_km, "mach": rp.mach, "profiles": {}},
-               "pretraining": pretraining, "torch": torch_settings}
-    add_optimum(metrics, Plant(config, "actual"), args.optimum_dir)
+               "pretraining": pretraining, "torch": torch_settings,
+               **({"model_error": config.actual_plant.departures}
+                  if config.actual_plant.departures else {})}
+    add_optimum(metrics, verification_plant(config), args.optimum_dir)
     done = time.time()
     metrics["wall_time_s"] = {"pretraining": pretrained - started, "online": done - pretrained,
                               "total": done - started}
