@@ -296,6 +296,9 @@ def test_the_target_runs_every_method_per_family_and_seed_reusing_the_reference(
     assert jobs["model_error_sac"] == len(raw["sac"]["seeds"])
     assert jobs["model_error_warm_rl"] == len(raw["warm_rl"]["agents"]) * len(
         raw["warm_rl"]["seeds"])
+    families = raw["warm_rl"]["families"]
+    assert jobs["model_error_warm_rl_family"] == len(families["agents"]) * len(
+        families["seeds"]) * new
     # the reference family is the experiment: its runs are those of `all` and `baselines`
     assert jobs["online"] + jobs["seed_online"] == 3 * seeds
     assert jobs["band_online"] == 6 * seeds and jobs["baseline"] == 2 * seeds
