@@ -304,8 +304,9 @@ def test_the_familys_draws_restart_with_a_seeded_reset_and_end_with_its_passes()
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
+    env.reset()          # a vectorised env's reset after the last pass: allowed, never flown
     with pytest.raises(ValueError, match="built for passes=2"):
-        env.reset()
+        env.step(action)
     with pytest.raises(ValueError, match="needs passes=N"):
         ChannelEnv(family, "actual", "trajectory")
     ChannelEnv(family, "nominal", "trajectory")       # the nominal model has no family

@@ -144,8 +144,10 @@ class ChannelEnv(gymnasium.Env):
             self._noise = None if not options else options.get("readings_noise")
             return
         if self._pass >= self._passes:
-            raise ValueError(f"pass {self._pass + 1} of a flight built for passes="
-                             f"{self._passes}: the model-error family's draws end there")
+            # a vectorised env resets once more after the last pass: allowed, never flown
+            self._episode_plant, self._noise = None, None
+            self._pass += 1
+            return
         self._episode_plant = self._errors.flight_plant(self._pass)
         noise = self._errors.flight_noise(1)
         self._noise = None if noise is None else noise[0]
@@ -183,7 +185,7 @@ class ChannelEnv(gymnasium.Env):
                 self._errors, self._pass = self._model_error(), 0
         self._altitude, self._mach = self._condition(options)
         self._episode(options)
-        self._state = self._episode_plant.inlet(self._altitude, self._mach)
+        self._state = self.plant.inlet(self._altitude, self._mach)
         self._section, self._done = 0, False
         return self._observe(self._state[0]), self._info()
 
@@ -216,6 +218,9 @@ class ChannelEnv(gymnasium.Env):
             z = lo + (z + 1.0) * 0.5 * (hi - lo)
         currents = basis_currents(z[None], self._basis, self.config.limits.current_max)
         plant = self._episode_plant
+        if plant is None:
+            raise ValueError(f"pass {self._pass} of a flight built for passes="
+                             f"{self._passes}: the model-error family's draws end there")
         state, utility, choked, x_choke = plant.section(self._state, currents, self._section)
         if choked[0]:
             # the section's own pass again, for the state where it choked
