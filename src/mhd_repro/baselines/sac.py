@@ -96,6 +96,40 @@ def design_check(config, design: Path) -> dict:
             "cost": r.cost.tolist(), "exit_mach": exits.tolist()}
 
 
+def train(model, config, passes: int, every: int, name: str, started: float,
+          first: dict) -> tuple[list[dict], dict, int]:
+    """Trains a Stable-Baselines3 ``model`` on its environment for ``passes`` passes
+    (finished episodes), checking its deterministic policy on the 9 points every ``every``
+    (:func:`check_points`): (the learning curve, from the check ``first``; the last check;
+    the passes flown). Shared by this stage and the warm-started agents'."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Passes(BaseCallback):
+        """Stops learning after ``target`` finished episodes (passes)."""
+
+        def __init__(self):
+            super().__init__()
+            self.passes, self.target = 0, 0
+
+        def _on_step(self) -> bool:
+            self.passes += int(np.sum(self.locals["dones"]))
+            return self.passes < self.target
+
+    counter, check = Passes(), first
+    curve = [{"step": 0, "mean_cost": first["mean_cost"],
+              "report_exit_mach": first["report_exit_mach"]}]
+    for target in range(every, passes + 1, every):
+        counter.target = target
+        model.learn(total_timesteps=10 ** 9, callback=counter, reset_num_timesteps=False)
+        check = check_points(model, config)
+        curve.append({"step": counter.passes, "mean_cost": check["mean_cost"],
+                      "report_exit_mach": check["report_exit_mach"]})
+        log(f"[{name}] {counter.passes} passes: 9-point mean cost {check['mean_cost']:.3f}, "
+            f"exit Mach at the report point {check['report_exit_mach']:.3f} "
+            f"({time.time() - started:.0f} s)")
+    return curve, check, counter.passes
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--design", type=Path, default=Path("results/offline/design.npz"),
                         help="the seed's off-line design (the gap's start only)")
@@ -112,7 +146,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     try:
         from stable_baselines3 import SAC
-        from stable_baselines3.common.callbacks import BaseCallback
     except ImportError:
         raise ValueError("the SAC baseline needs Stable-Baselines3, an optional extra: "
                          "pip install -e '.[sac]'") from None
@@ -124,35 +157,14 @@ def run(args) -> int:
     started = time.time()
     check_optimum_plant(verification_plant(config), args.optimum_dir)
 
-    class Passes(BaseCallback):
-        """Stops learning after ``target`` more finished episodes (passes)."""
-
-        def __init__(self):
-            super().__init__()
-            self.passes, self.target = 0, 0
-
-        def _on_step(self) -> bool:
-            self.passes += int(np.sum(self.locals["dones"]))
-            return self.passes < self.target
-
     env = environment(config, passes=args.passes)
     env.reset(seed=config.seed)                 # the flight's draws follow the seed
     model = SAC("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu")
-    counter = Passes()
     before = design_check(config, args.design)
-    curve = [{"step": 0, **{k: check_points(model, config)[k]
-                            for k in ("mean_cost", "report_exit_mach")}}]
-    for target in range(args.evaluate_every, args.passes + 1, args.evaluate_every):
-        counter.target = target
-        model.learn(total_timesteps=10 ** 9, callback=counter, reset_num_timesteps=False)
-        check = check_points(model, config)
-        curve.append({"step": counter.passes, "mean_cost": check["mean_cost"],
-                      "report_exit_mach": check["report_exit_mach"]})
-        log(f"[{NAME}] {counter.passes} passes: 9-point mean cost {check['mean_cost']:.3f}, "
-            f"exit Mach at the report point {check['report_exit_mach']:.3f} "
-            f"({time.time() - started:.0f} s)")
+    curve, check, flown = train(model, config, args.passes, args.evaluate_every, NAME,
+                                started, check_points(model, config))
     rp = config.verification.report_point
-    metrics = {"case": NAME, "seed": config.seed, "steps": counter.passes,
+    metrics = {"case": NAME, "seed": config.seed, "steps": flown,
                "env_steps": int(model.num_timesteps),
                "before": before, "after": {"mean_cost": check["mean_cost"],
                                            "report_exit_mach": check["report_exit_mach"],
@@ -168,7 +180,7 @@ def run(args) -> int:
                           Path(f"results/model_errors/reference/seed{config.seed}/sac"))
     paths["metrics"].write_text(json.dumps(metrics, indent=2))
     model.save(paths["agent"])
-    print(f"[{NAME}] {counter.passes} passes: 9-point mean cost {before['mean_cost']:.3f} -> "
+    print(f"[{NAME}] {flown} passes: 9-point mean cost {before['mean_cost']:.3f} -> "
           f"{check['mean_cost']:.3f}, gap closed {metrics['gap_closed']:.0%} "
           f"({time.time() - started:.0f} s)")
     return 0

@@ -345,42 +345,19 @@ def run(args) -> int:
     config = load_config(args.config, args.overrides)
     started = time.time()
     torch, torch_settings = load_torch(args.native_torch)
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from .sac import check_points, design_check, verification_plant
+    from .sac import check_points, design_check, train, verification_plant
     check_optimum_plant(verification_plant(config), args.optimum_dir)
-
-    class Passes(BaseCallback):
-        """Stops learning after ``target`` finished episodes (passes), as sac.py's."""
-
-        def __init__(self):
-            super().__init__()
-            self.passes, self.target = 0, 0
-
-        def _on_step(self) -> bool:
-            self.passes += int(np.sum(self.locals["dones"]))
-            return self.passes < self.target
-
     model, pretraining = build(args, config, torch)
     name, pretrained = f"warm_{args.agent}", time.time()
-    counter, before, check = Passes(), design_check(config, args.design), check_points(model, config)
+    before, check = design_check(config, args.design), check_points(model, config)
     log(f"[{name}] pre-trained ({pretrained - started:.0f} s): log alpha rms "
         f"{pretraining['actor']['design_passes']['rms_log_alpha']:.4f} on the design's "
         f"passes; 9-point mean cost {check['mean_cost']:.3f} (design {before['mean_cost']:.3f})")
-    curve = [{"step": 0, "mean_cost": check["mean_cost"],
-              "report_exit_mach": check["report_exit_mach"]}]
-    for target in range(args.evaluate_every, args.passes + 1, args.evaluate_every):
-        counter.target = target
-        model.learn(total_timesteps=10 ** 9, callback=counter, reset_num_timesteps=False)
-        check = check_points(model, config)
-        curve.append({"step": counter.passes, "mean_cost": check["mean_cost"],
-                      "report_exit_mach": check["report_exit_mach"]})
-        log(f"[{name}] {counter.passes} passes: 9-point mean cost {check['mean_cost']:.3f}, "
-            f"exit Mach at the report point {check['report_exit_mach']:.3f} "
-            f"({time.time() - started:.0f} s)")
+    curve, check, flown = train(model, config, args.passes, args.evaluate_every, name,
+                                started, check)
     rp = config.verification.report_point
     metrics = {"case": name, "agent": args.agent, "seed": config.seed,
-               "steps": counter.passes, "env_steps": int(model.num_timesteps), "before": before,
+               "steps": flown, "env_steps": int(model.num_timesteps), "before": before,
                "after": {k: check[k] for k in ("mean_cost", "report_exit_mach", "cost",
                                                "exit_mach")},
                "curve": curve,
@@ -396,7 +373,7 @@ def run(args) -> int:
                                               f"seed{config.seed}/{name}"))
     paths["metrics"].write_text(json.dumps(metrics, indent=2))
     model.save(paths["agent"])
-    print(f"[{name}] {counter.passes} passes: 9-point mean cost {before['mean_cost']:.3f} "
+    print(f"[{name}] {flown} passes: 9-point mean cost {before['mean_cost']:.3f} "
           f"(design) -> {curve[0]['mean_cost']:.3f} (pre-trained) -> {check['mean_cost']:.3f}"
           f", gap closed {metrics['gap_closed']:.0%} ({done - started:.0f} s)")
     return 0
