@@ -177,7 +177,8 @@ def rerun_by_config_edit(root: Path, old: str, new: str) -> dict[str, int]:
 def test_editing_one_cases_entry_reruns_that_cases_runs_and_their_readers(touched_clone):
     """Case 1's ``step_limit`` is read by Case 1's runs alone (each case's stage reads its
     own entry of ``online.cases``; common.smk's ``sections``): the edit plans Case 1's run
-    of every seed, with the paper's step and with the band, and the tables and figures that
+    of every seed, with the paper's step and with each of ours (the band, the trust
+    region), and the tables and figures that
     read them; no run of Cases 2 and 3, no baseline, nothing before the on-line learning."""
     import yaml
 
@@ -190,7 +191,7 @@ def test_editing_one_cases_entry_reruns_that_cases_runs_and_their_readers(touche
                                 "      step_limit: 0.25 ")
     runs = {rule: jobs.get(rule, 0)
             for rule in ("online", "seed_online", "band_online", "sweep_online")}
-    assert runs == {"online": 1, "seed_online": seeds - 1, "band_online": seeds,
+    assert runs == {"online": 1, "seed_online": seeds - 1, "band_online": 2 * seeds,
                     "sweep_online": sweep}, jobs
     assert "baseline" not in jobs, jobs
     assert not BEFORE_ONLINE & set(jobs), jobs

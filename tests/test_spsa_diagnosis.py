@@ -1,4 +1,4 @@
-"""The SPSA diagnosis (analysis/spsa_diagnosis.py, plots/spsa_diagnosis.py) and the step
+"""The SPSA diagnosis (baselines/ and analysis/spsa_diagnosis.py, plots/spsa_diagnosis.py) and the step
 bound it led to (spsa.search's step_bound), on small instances:
 
 - a bound that never binds gives the unbounded search's bits; a binding one moves no
@@ -19,7 +19,8 @@ import pandas as pd
 import pytest
 from conftest import small_config
 
-from mhd_repro.analysis import spsa_diagnosis as diagnosis
+from mhd_repro.analysis import spsa_diagnosis as tables_of
+from mhd_repro.baselines import spsa_diagnosis as diagnosis
 from mhd_repro.baselines import spsa
 from mhd_repro.config import Spsa
 from mhd_repro.design import mlp
@@ -145,7 +146,7 @@ def test_by_load_and_gap_summary_on_hand_made_rows():
                           "nominal_difference": [0.1, -0.2, 0.1, 0.1, 0.5],
                           "unbounded_step_rms": [0.001, 0.002, 0.03, 0.3, 0.05],
                           "c_k": [0.02] * 5, "mean_cost_change": [-0.1, -0.1, 0.2, 5.0, -0.2]})
-    out = diagnosis.by_load(table, 0.5).set_index("load_off_nominal")
+    out = tables_of.by_load(table, 0.5).set_index("load_off_nominal")
     assert out.iterations.tolist() == [2, 1, 2]
     assert out.loc["0.07-inf", "median_difference"] == pytest.approx(1.5)
     assert out.loc["0.07-inf", "share_over_c_k"] == 1.0
@@ -153,7 +154,7 @@ def test_by_load_and_gap_summary_on_hand_made_rows():
     assert out.loc["0-0.03", "cost_change_rest"] == pytest.approx(-0.2)
     gaps = pd.DataFrame({"variant": ["spsa"] * 4, "seed": [0, 1, 10, 11],
                          "gap_closed": [0.9, -0.5, 0.7, 0.8]})
-    summary = diagnosis.gap_summary(gaps, [10, 11]).set_index("set")
+    summary = tables_of.gap_summary(gaps, [10, 11]).set_index("set")
     assert summary.loc["development", "worst_seed"] == 1
     assert summary.loc["held-out", "mean"] == pytest.approx(0.75)
     assert summary.loc["development", "sd"] == pytest.approx(np.std([0.9, -0.5], ddof=1))

@@ -242,7 +242,7 @@ rule figure_model_errors:
 
 # SPSA on the diagnosis's family (config `spsa_diagnosis`) flown again, recorded pass by
 # pass, refused unless it reproduces the family's committed runs, and flown with the
-# bounded update (plots/spsa_diagnosis.py, analysis/spsa_diagnosis.py).
+# bounded update (plots/spsa_diagnosis.py; baselines/ and analysis/spsa_diagnosis.py).
 DIAGNOSED = config.get("spsa_diagnosis", {"family": "load_disturbance", "step_bound": 1.0})
 
 

@@ -33,7 +33,7 @@ J(-)) / (2 c_k), so a few such differences, most of them early where a_k is larg
 moved every weight by 1.2-22 c_k: 16 of the 17 updates that raised the 9-point cost by
 more than 0.1 (+11.4 in all, +10.8 on legs above k = 0.53; the reference family has one,
 +0.17). A bound of c_k, the perturbation's own size, keeps each move inside the region
-the difference measured (``analysis/spsa_diagnosis.py``).
+the difference measured (``baselines/spsa_diagnosis.py``).
 
 Why SPSA and not CMA-ES: every pass is at a different flight condition, and the pass
 cost moves more with the condition (tenths from one Mach step to the next, within a leg;

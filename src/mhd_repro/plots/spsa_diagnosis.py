@@ -3,8 +3,8 @@ and the command that flies the runs it draws (``mhd-repro spsa-diagnosis``).
 
 The command flies each ``--run`` (seed, off-line design, the committed SPSA run's
 metrics.json) again as the baselines' stage flies it, recorded
-(``analysis/spsa_diagnosis.py``), refuses a run whose metrics are not the committed
-ones byte for byte, and with ``--step-bound B`` flies it a second time with SPSA's update
+(``baselines/spsa_diagnosis.py``; its tables: ``analysis/spsa_diagnosis.py``), refuses a
+run whose metrics are not the committed ones byte for byte, and with ``--step-bound B`` flies it a second time with SPSA's update
 bounded to B c_k per weight (``spsa.search``'s ``step_bound``). The family is the config
 with the command's ``--set`` items (``--set actual_plant.load_factor_spread=0.1`` for the
 load disturbance).
@@ -41,9 +41,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..analysis import seed_sets  # noqa: E402
-from ..analysis import spsa_diagnosis as diagnosis  # noqa: E402
+from ..analysis import spsa_diagnosis as tables_of  # noqa: E402
 from ..config import PLANT_SECTIONS, load_config  # noqa: E402
-from ..design.offline import load_design  # noqa: E402
 from .style import figure_style, save  # noqa: E402
 
 CONFIG_SECTIONS = (*PLANT_SECTIONS, "seed", "envelope", "exploration", "offline", "online",
@@ -62,7 +61,7 @@ def _panel_label(ax, text: str) -> None:
 
 def diagnosis_figure(shown: list[dict], nominal: float) -> plt.Figure:
     """The figure of the module docstring; ``shown``: per column a dict with ``seed``,
-    ``set``, ``passes`` (the unbounded run's :func:`~diagnosis.pass_rows` frame) and
+    ``set``, ``passes`` (the unbounded run's :func:`~mhd_repro.baselines.spsa_diagnosis.pass_rows` frame) and
     ``iterations`` {variant: frame}; ``nominal``: the verification's load factor."""
     with figure_style():
         fig, axes = plt.subplots(5, len(shown), figsize=(6.2 * len(shown), 15), dpi=150,
@@ -187,6 +186,10 @@ def default_show(runs: list[list[str]], held_out) -> list[int]:
 
 
 def run(args) -> int:
+    # the flying is the baselines' (imported here: the figure alone loads no learning)
+    from ..baselines import spsa_diagnosis as diagnosis
+    from ..design.offline import load_design
+
     gaps, shown, loads = [], {}, []
     show = args.show or default_show(args.run, args.held_out)
     missing = sorted(set(show) - {int(r[0]) for r in args.run})
@@ -220,11 +223,11 @@ def run(args) -> int:
                                 "passes": passes, "iterations": tables,
                                 "reference": references.get(int(seed))}
     gaps = pd.DataFrame(gaps)
-    summary = diagnosis.gap_summary(gaps, args.held_out)
+    summary = tables_of.gap_summary(gaps, args.held_out)
     gaps.to_csv(args.out_dir / "gaps.csv", index=False)
     summary.to_csv(args.out_dir / "gap_summary.csv", index=False)
     table = pd.concat(loads, ignore_index=True)
-    by_load = pd.concat([diagnosis.by_load(part, nominal).assign(set=name)
+    by_load = pd.concat([tables_of.by_load(part, nominal).assign(set=name)
                          for name, part in table.groupby("set")], ignore_index=True)
     by_load.to_csv(args.out_dir / "by_load.csv", index=False)
     print(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
