@@ -71,8 +71,9 @@ class ChannelEnv(gymnasium.Env):
 
     ``reset(options={"altitude_km": a, "mach": m})`` flies that condition (inside the
     envelope) instead; ``"readings_noise"`` (sensors, 4) may be added to read its sensors
-    with that multiplicative noise (the verification's draw, :meth:`verification_noise`). Info: "altitude_km", "mach", "section" (the section the next action
-    sets, 0-3; after the last step the number of sections flown); each step adds
+    with that multiplicative noise (the verification's draw, :meth:`verification_noise`).
+    Info: "altitude_km", "mach", "section" (the section the next action sets, 0-3; after
+    the last step the number of sections flown); each step adds
     "currents" (25,) A/m^2 and "choked", at a choke "x_choke" (m from the inlet), and at
     the end "exit_mach" (at the exit, or M_choke).
     """
@@ -125,11 +126,6 @@ class ChannelEnv(gymnasium.Env):
             raise ValueError("the actual plant with a model-error family needs passes=N, "
                              "the flight's length, for the family's draws")
         return ModelError(self.config, self._passes)
-
-    @property
-    def model_error(self) -> ModelError | None:
-        """The model-error family's draws (None without one)."""
-        return self._errors
 
     def verification_noise(self, points: int) -> np.ndarray | None:
         """(points, sensors, 4) the verification's readings' noise, or None."""
