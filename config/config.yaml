@@ -100,7 +100,7 @@ online:                        # spec section 6
     candidates: 40
     rule: paper                # paper: Eqs. 11-12 as written; exploration_band: also keep every state's log alpha within the exploration's reach (our addition, see online/common.py); trust_region: that reach set per sensor by each step's trial on the plant (our addition, online/trust_region.py)
     trust_region:              # read only with rule: trust_region (online/trust_region.py); radii in exploration reaches, log(1 + exploration)
-      trial_share: 0.2         # share of each evaluation period's passes that fly the step on trial (learning data too); chosen on the development seeds from 0.1/0.2/0.33 (README "The adaptive step: a trust region")
+      trial_share: 0.2         # share of each evaluation period's passes that fly the step on trial (learning data too); chosen on the development seeds from 0.1/0.2/0.33 (docs/improvement-step.md)
       initial_radius: 1.0      # every sensor's first step: the exploration band
       grow: 2.0                # radius x grow after a confirmed step, up to max_radius
       shrink: 0.5              # radius x shrink after a step kept unconfirmed or rolled back
@@ -141,7 +141,7 @@ baselines:                     # `snakemake baselines` (our addition): simpler u
     alpha: 0.602               # Spall's (1998) exponents
     gamma: 0.101
     stability: 18              # A, 10% of the ~180 gradient estimates (Spall)
-    step_bound: null           # null: Spall's update as written (the shipped rows); b: every update moves each weight by at most b c_k, the fix of the load disturbance's failure (b = 1: README "Why SPSA fails on the load disturbance")
+    step_bound: null           # null: Spall's update as written (the shipped rows); b: every update moves each weight by at most b c_k, the fix of the load disturbance's failure (b = 1: docs/model-errors.md)
 
 model_errors:                  # `snakemake model_errors` (our addition): every method on each family, the experiment's actual_plant with these values replaced
   reference: {}                # recombination x1.6 alone: the runs of `all` and `baselines`, reused
@@ -155,11 +155,11 @@ model_errors:                  # `snakemake model_errors` (our addition): every 
 
 sac:                           # `snakemake model_errors` (our addition): SAC from scratch (Stable-Baselines3 defaults, the optional extra
   seeds: [0, 1, 2, 3, 4]       # [sac], baselines/sac.py) on the reference family, read at 750 passes and at its end
-  passes: 1050                 # about the largest budget whose five seeds fit in 15 min on 2 cores (README "Model errors of several kinds")
+  passes: 1050                 # about the largest budget whose five seeds fit in 15 min on 2 cores (docs/model-errors.md)
   evaluate_every: 150          # passes between checks of its policy on the 9 points
 
 warm_rl:                       # `snakemake model_errors` (our addition): SAC and TD3 started from the seed's off-line design (baselines/warm_rl.py,
-  agents: [sac, td3]           # the optional extra [sac]) on the reference family, at Case 1's budget (README "Warm-started deep RL")
+  agents: [sac, td3]           # the optional extra [sac]) on the reference family, at Case 1's budget (docs/model-errors.md)
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # the development seeds
   passes: 750
   evaluate_every: 150
@@ -168,17 +168,17 @@ warm_rl:                       # `snakemake model_errors` (our addition): SAC an
     seeds: [0, 1, 2, 3, 4]
 
 spsa_diagnosis:                # `snakemake model_errors` (our addition): SPSA on a family flown again pass by pass, recorded, and with a bounded update (plots/spsa_diagnosis.py)
-  family: load_disturbance     # where SPSA failed (README "Why SPSA fails on the load disturbance")
+  family: load_disturbance     # where SPSA failed (docs/model-errors.md)
   step_bound: 1.0              # the bounded variant: every update moves each weight by at most this x c_k (chosen on the development seeds from 0.5/1/2/3)
 
-new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (README "The new improvement step"): the experiment's `online` with these values replaced
+new_step:                      # `snakemake baselines` (our addition): Cases 1-3 flown with the new improvement step, rows of their own (docs/improvement-step.md): the experiment's `online` with these values replaced
   improvement: {rule: exploration_band}   # the step alone: each case keeps the paper's schedule
   # Halving the evaluation periods of Cases 2 and 3 at the same passes doubles their improvements (the band keeps each one within the
   # exploration's reach): on the development seeds 92.3%/89.6% (Case 2) and 90.8%/85.6% (Case 3) of the gap, mean/worst (held-out
   # 92.2%/88.5% and 89.9%/83.3%), but 6-12% of their improvements then raise the 9-point cost (Case 1 halved: 94.3%/88.1%, worse;
-  # README "The new improvement step"). To fly that variant, add:
+  # docs/improvement-step.md). To fly that variant, add:
   # cases: {sequential: {evaluation_steps: 75, improvements_per_sensor: 4},
   #         bootstrapped: {schedule: [[75, 75, 75, 75], [63, 62, 50, 50], [45, 45, 30, 30], [25, 25, 25, 25]]}}
 
-adaptive_step:                 # `snakemake baselines` and `model_errors` (our addition): Cases 1-3 flown with the trust region, rows of their own beside the band's (README "The adaptive step: a trust region"): the experiment's `online` with these values replaced
+adaptive_step:                 # `snakemake baselines` and `model_errors` (our addition): Cases 1-3 flown with the trust region, rows of their own beside the band's (docs/improvement-step.md): the experiment's `online` with these values replaced
   improvement: {rule: trust_region}   # its settings: online.improvement.trust_region; each case keeps the paper's schedule

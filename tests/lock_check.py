@@ -121,7 +121,7 @@ def main() -> int:
         print(f"lock: error: {line}", file=sys.stderr)
     if problems:
         print("lock: install with the README's set-up line; after changing pyproject.toml, "
-              "regenerate the lock with the README's command", file=sys.stderr)
+              "regenerate the lock with the command of docs/bit-reproducibility.md", file=sys.stderr)
         return 1
     print(f"lock: the {len(locked())} locked packages are installed at exactly their "
           f"versions (Python {python}); the lock is current with pyproject.toml")

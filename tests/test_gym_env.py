@@ -18,7 +18,7 @@ from mhd_repro.design.networks import gaussian_basis
 from mhd_repro.design.baseline_policy import uniform_log_alpha
 from mhd_repro.physics.plant import Plant, mach_number
 
-# The README's example, run as it is printed there.
+# The example of docs/command-line.md, run as it is printed there.
 README_EXAMPLE = """
 from mhd_repro.gym_env import ChannelEnv; from mhd_repro.design.baseline_policy import uniform_log_alpha; import numpy as np
 env = ChannelEnv(plant="actual")

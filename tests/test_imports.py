@@ -1,5 +1,5 @@
 """No workflow stage imports torch: the networks are numba kernels (``design/mlp.py``), and
-torch, whose float64 maths follow the CPU (README, "Bit-reproducible results"), is left to
+torch, whose float64 maths follow the CPU (docs/bit-reproducibility.md), is left to
 SAC (Stable-Baselines3) and to the tests' oracles (``torch_reference.py``).
 
 Every sub-command of ``mhd_repro.cli`` but ``EXEMPT`` runs ``--help`` through

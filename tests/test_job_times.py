@@ -1,4 +1,4 @@
-"""The README's cost table from Snakemake's benchmark files (analysis/job_times.py)."""
+"""The cost table of docs/time.md from Snakemake's benchmark files (analysis/job_times.py)."""
 
 from pathlib import Path
 

@@ -3,7 +3,7 @@ the plant, each family's small instance runs for real (pinned), the table ranks 
 refuses what it should (a family whose first place differs between the seed sets is "not
 robust"; SAC, on fewer seeds, paired on its own), gives the passes to each share of the
 gap and marks them on the curves, the target plans each instance as its own job, and the
-README's verdicts name the method the table ranks first.
+verdicts of docs/model-errors.md name the method the table ranks first.
 
 - Sensor noise: the controllers act on readings, the plant flies the true state (the
   pass's states are the plant's own under the currents applied); the readings' log
@@ -347,9 +347,9 @@ def test_a_stage_given_a_bad_family_value_says_the_key_in_one_line_and_writes_no
     assert not out.exists()
 
 
-# --- the README's verdicts --------------------------------------------------------------
+# --- the verdicts of docs/model-errors.md --------------------------------------------------------------
 def test_each_readme_verdict_names_the_method_the_table_ranks_first():
-    """The README's verdict of a family names the method the table ranks first on every
+    """docs/model-errors.md's verdict of a family names the method the table ranks first on every
     seed set ("X wins"), or says the ranking is not robust."""
     from mhd_repro.cases import method_label
 
@@ -357,11 +357,11 @@ def test_each_readme_verdict_names_the_method_the_table_ranks_first():
     if not committed.exists():
         pytest.skip("results/tables/model_errors_ranking.csv is not committed yet")
     ranks = pd.read_csv(committed)
-    readme = (REPO_ROOT / "README.md").read_text()
+    readme = (REPO_ROOT / "docs" / "model-errors.md").read_text()
     for family, part in ranks.groupby("family", sort=False):
         label = table.FAMILY_LABELS[family]
         verdict = re.search(rf"^- \*\*Verdict, {re.escape(label)}\*\*: (.*)$", readme, re.M)
-        assert verdict, f"the README has no verdict line for {label}"
+        assert verdict, f"docs/model-errors.md has no verdict line for {label}"
         first = part.verdict.iloc[0]
         expected = first if first == NOT_ROBUST else f"{method_label(first)} wins"
         assert verdict[1].startswith(expected), verdict[1]
@@ -369,7 +369,7 @@ def test_each_readme_verdict_names_the_method_the_table_ranks_first():
 
 def test_the_committed_table_regenerates_from_the_committed_runs(tmp_path):
     """The table rule's own command (as a dry run prints it) on the committed runs writes
-    the committed table byte for byte: the README's table is what the runs say."""
+    the committed table byte for byte: the table docs/model-errors.md shows is what the runs say."""
     import subprocess
     import sys
 

@@ -28,7 +28,7 @@ MISSES = {
                "the off-line design on the actual plant: its controllers read the sensor "
                "states and raise the downstream currents on the actual plant, which corrects "
                "most of the model error before any learning; the nominal optimum flown "
-               "open-loop on the actual plant gives 1.805, the paper's value (the README's "
+               "open-loop on the actual plant gives 1.805, the paper's value (docs/paper.md's "
                "results); outside on the development and the held-out seeds alike"),
     "sequential": ((1.455, 1.529),
                    "Case 2 over the twenty seeds ends at 1.492 +- 0.017 (1.461-1.525), near "

@@ -104,7 +104,7 @@ MATHS = {
     "log": "glibc's log, the one transcendental the kernels call (on the states' "
            "features, three values a state, never in a training loop): a scalar call, no "
            "vector library, and glibc takes its FMA build on every CPU with AVX2 and FMA, "
-           "the CPUs the bits are promised on (README, 'Bit-reproducible results')",
+           "the CPUs the bits are promised on (docs/bit-reproducibility.md)",
 }
 """External functions and LLVM intrinsics with floating-point results that the kernels may
 call, and why each gives the same bits on every x86-64 CPU with AVX2 and FMA. An

@@ -214,7 +214,7 @@ def test_seed_statistics_command_writes_csv_markdown_and_runs(runs, tmp_path):
 def test_the_tables_print_a_verdict_that_differs_between_sets_as_not_robust(
         runs_with_held_out, tmp_path):
     """The paper's 1.47 is inside Case 1's interval on the development seeds and outside
-    it on the held-out ones: the paper check and the README's table say "not robust"."""
+    it on the held-out ones: the paper check and the table of docs/paper.md say "not robust"."""
     out = tmp_path / "tables"
     done = subprocess.run([sys.executable, "-m", "mhd_repro", "seed-statistics",
                            *command_arguments(runs_with_held_out), "--held-out",

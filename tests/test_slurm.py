@@ -8,7 +8,7 @@ on localhost; where no cluster answers, the test skips and says why.
 
 The local cluster has no accounts and no accounting database, so the test passes
 ``--slurm-no-account`` and, if accounting is off, ``--slurm-status-command squeue``;
-on a real cluster neither is needed (see the README).
+on a real cluster neither is needed (see docs/cluster.md).
 """
 
 from __future__ import annotations

@@ -170,22 +170,3 @@ def test_tables_command(tmp_path):
     assert main(args) == 0
     assert sorted(p.name for p in (tmp_path / "tables").iterdir()) == [
         "results.csv", "results.md", "table1_cost_weights.csv", "table1_cost_weights.md"]
-
-
-@pytest.mark.parametrize("table", ["table1_cost_weights", "results", "seeds", "paper_check",
-                                   "claims", "baselines", "improvement_diagnosis",
-                                   "improvement_step", "model_errors"])
-def test_readme_embeds_the_committed_tables(table):
-    # The README carries a copy of each Markdown table between markers; it must be the
-    # committed one, so the README never shows numbers the results do not have.
-    from mhd_repro.config import REPO_ROOT
-
-    readme, path = REPO_ROOT / "README.md", REPO_ROOT / "results" / "tables" / f"{table}.md"
-    begin = f"<!-- begin results/tables/{table}.md -->"
-    end = f"<!-- end results/tables/{table}.md -->"
-    text = readme.read_text()
-    assert begin in text and end in text, f"the README does not embed {table}.md"
-    embedded = text.split(begin, 1)[1].split(end, 1)[0]
-    assert embedded.strip() == path.read_text().strip(), (
-        f"README's copy of {table}.md is stale: paste results/tables/{table}.md between the "
-        "markers")

@@ -74,7 +74,7 @@ LEARNER_TOLERANCE = 1e-6
 Case 1 runs. Rounding in the Q networks moves an improvement's gradient by as little, and
 the improvements follow it smoothly: on seed 0's design the two 750-pass runs end 2e-12
 apart (the LM step's move from weight to sample space moved Case 1 by 1e-9 or less,
-README). One LM step of the 1,900 left out moves it by 3e-5 (the 500th) to 3e-3 (the
+CHANGELOG.md). One LM step of the 1,900 left out moves it by 3e-5 (the 500th) to 3e-3 (the
 first), measured on the same run: 1e-6 tells rounding from other work."""
 
 PROBE_ITERATIONS = 20

@@ -20,7 +20,7 @@ Outputs: ``runs.csv`` (one row per method and seed: the set, the gaps, the passe
 share of the gap, ``inf`` for never, the exit Mach), ``baselines.csv`` (long: set,
 method, metric, seeds, mean, sd, median, min, max; :func:`over_seeds`),
 ``baselines_ranking.csv`` (a row per set: :func:`ranking`'s columns) and ``baselines.md``
-(the README's table, the development and the held-out seeds side by side, then the
+(the table of docs/baselines.md, the development and the held-out seeds side by side, then the
 ranking's line).
 """
 

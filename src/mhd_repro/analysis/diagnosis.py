@@ -18,7 +18,7 @@ of the 9-point mean cost the improvement made (all its controllers together), it
 over the seeds and the seeds where it rose.
 
 Outputs: ``improvement_diagnosis.csv`` (the first table, long over groups) and
-``improvement_diagnosis.md`` (both, for the README).
+``improvement_diagnosis.md`` (both, for docs/improvement-step.md).
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ seeds given as ``--held-out``, and, in the CSV, all of them:
 
 Outputs: ``runs.csv`` (one row per run, with its set), ``improvement_step.csv`` (long:
 set, method, metric, seeds, mean, sd, median, min, max) and ``improvement_step.md`` (the
-README's table, the development and the held-out seeds side by side, and a line per set
+table of docs/improvement-step.md, the development and the held-out seeds side by side, and a line per set
 shown).
 """
 

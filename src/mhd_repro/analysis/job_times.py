@@ -2,7 +2,7 @@
 
 Every rule of the workflow writes ``benchmarks/.../<name>.tsv`` (the wall seconds ``s``
 of its job, among others). ``python -m mhd_repro.analysis.job_times [benchmarks]`` prints
-the README's cost table: per stage the jobs, their summed wall time and the range of one
+the cost table of docs/time.md: per stage the jobs, their summed wall time and the range of one
 job. (Snakemake's ``cpu_time`` column is not used: it samples the job's processes now and
 then, and read 15-16 s for on-line jobs of 17-30 s and for a Q init of 30 s.)
 """

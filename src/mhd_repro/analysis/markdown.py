@@ -1,4 +1,4 @@
-"""The README's tables as GitHub-flavoured Markdown (no extra dependency).
+"""The tables of the pages as GitHub-flavoured Markdown (no extra dependency).
 
 Every table stage (Table I and the results table, the seed statistics, the claims, the
 sweep and the baselines tables) writes its Markdown with :func:`to_markdown`: an edit here

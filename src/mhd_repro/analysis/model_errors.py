@@ -1,5 +1,5 @@
 """Every method on each model-error family, over seeds: when is on-line Q-learning worth
-its passes? (`snakemake model_errors`, README "Model errors of several kinds").
+its passes? (`snakemake model_errors`, docs/model-errors.md).
 
 A family is the experiment's actual plant with some ``actual_plant`` values replaced
 (``physics/model_error.py``): the reference (recombination x1.6 alone), sensor noise, a
@@ -20,10 +20,10 @@ printed only if the sets agree (:func:`mhd_repro.analysis.baselines.ranking`).
 Outputs: ``runs.csv`` (a row per family, method and seed, with its set),
 ``model_errors.csv`` (long: set, family, method, metric, seeds, mean, sd, median, min,
 max), ``model_errors_ranking.csv`` (a row per family and set: family and the ranking's
-columns) and ``model_errors.md`` (the README's table, the development and the held-out
+columns) and ``model_errors.md`` (the table of docs/model-errors.md, the development and the held-out
 seeds side by side, then a line per family: the method ranked first at 750 passes on
 every set or "not robust", each set's first two and their paired difference; the lines
-the README's verdicts are checked against).
+the verdicts of docs/model-errors.md are checked against).
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def ranking(runs: pd.DataFrame) -> pd.DataFrame:
 def verdicts(ranks: pd.DataFrame) -> str:
     """A line per family (:func:`mhd_repro.analysis.baselines.ranking_line`): the method
     ranked first at :data:`BUDGET` passes on every seed set, or "not robust", and each
-    set's first two with their paired difference (the README's verdicts name the same
+    set's first two with their paired difference (the verdicts of docs/model-errors.md name the same
     method)."""
     return "".join(ranking_line(part, BUDGET, FAMILY_LABELS[family])
                    for family, part in ranks.groupby("family", sort=False))

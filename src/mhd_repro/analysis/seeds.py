@@ -22,7 +22,7 @@ seeds, where every setting was chosen, but not on the held-out ones is never pic
 
 Outputs (:func:`write_tables`, :data:`OUTPUTS`): ``runs.csv`` (one row per seed and case,
 as :func:`mhd_repro.analysis.runs.collect` reads it), ``seeds.csv`` (long: stage,
-measure, set, statistics), ``seeds.md`` (the README's table: all the seeds, with each
+measure, set, statistics), ``seeds.md`` (the table of docs/paper.md: all the seeds, with each
 set's mean beside them when some are held out), ``paper_check.csv`` and
 ``paper_check.md`` (one row per paper value: each set's interval, inside or not, the
 distance in sd, and the verdict).

@@ -13,7 +13,7 @@ share of the gap to the optimum closed the smallest.
 
 Outputs (:func:`write_tables`): ``runs.csv`` (one row per run), ``summary.csv`` (long:
 case, recombination_factor, metric, seeds, mean, std, min, max, worst, worst_seed) and
-``summary.md`` (the README's table).
+``summary.md`` (a table for docs/seeds-and-sweeps.md).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The paper's tables from saved results: Table I (cost weights) and the results table.
 
 Both are written as CSV (for machines: ``results/tables/*.csv``) and as Markdown (for the
-README: ``results/tables/*.md``). Every number comes from the config or from the on-line
+pages: ``results/tables/*.md``). Every number comes from the config or from the on-line
 stage's ``metrics.json``; the paper's own values come from :mod:`mhd_repro.cases`.
 """
 

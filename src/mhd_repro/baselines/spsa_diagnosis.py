@@ -1,6 +1,5 @@
 """Why SPSA fails on the load disturbance: one SPSA run of the baselines' stage flown
-again, pass by pass, with what each gradient estimate saw (README "Model errors of
-several kinds").
+again, pass by pass, with what each gradient estimate saw (docs/model-errors.md).
 
 :func:`fly` builds the learner as ``baselines/stage.py`` does and runs the same
 ``spsa.search`` through an ``evaluate`` that records every pass, so its metrics are the

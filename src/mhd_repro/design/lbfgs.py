@@ -2,8 +2,7 @@
 ``torch.optim.LBFGS`` (torch 2.13, itself minFunc's algorithm), step for step, on numpy
 arrays, with every vector reduction a numba loop in index order.
 
-The off-line fits used torch's optimiser until the networks left torch (README, "Where
-the time goes"). The algorithm is kept as it was: the same history, the same first step
+The off-line fits used torch's optimiser until the networks left torch (docs/time.md). The algorithm is kept as it was: the same history, the same first step
 min(1, 1 / |g|_1), the same bracketing and zoom with cubic interpolation, the same
 stopping tests (``tolerance_grad`` on max |g|, ``tolerance_change`` on the step and the
 loss, at most 5/4 evaluations per iteration), so a fit converges as before; only the

@@ -7,7 +7,7 @@ so a network is self-contained: it can be saved, loaded and called on plant outp
 
 A network is plain float64 arrays: its standardisation statistics and one flat weight
 vector ``theta`` of a one-hidden-layer sigmoid network, evaluated and differentiated by the
-numba kernels of ``mlp.py`` (why not torch modules: README, "Where the time goes"). They
+numba kernels of ``mlp.py`` (why not torch modules: docs/time.md). They
 are saved as arrays (``.npz``, :func:`save`), one key per array.
 """
 

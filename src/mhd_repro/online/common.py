@@ -19,7 +19,7 @@ predict, and the losses grow with the step's size, not with the Q error before i
 band accepts only steps that stay where the evidence is, at every state the period saw.
 The controller's weights are global, so the states the period did not see move too; the
 band does not bound them, and measured at the 9 verification points they move about as
-far as the reach (README, "The new improvement step").
+far as the reach (docs/improvement-step.md).
 """
 
 from __future__ import annotations
@@ -297,8 +297,7 @@ class Learner:
         also keeps every log alpha weight at every one of ``states`` within the
         exploration's reach, log(1 + exploration), of the controller's before the
         improvement: the Q network was fitted on actions within that band of the
-        policy's (Eqs. 8-9), and the diagnosis (``online/diagnosis.py``, README "Why
-        the improvements stall") found the paper's steps losing on the plant where they
+        policy's (Eqs. 8-9), and the diagnosis (``online/diagnosis.py``, docs/improvement-step.md) found the paper's steps losing on the plant where they
         leave it, the Q network extrapolating optimistically along its own gradient.
         ``bound`` replaces that reach (the trust region's radius).
         """

@@ -7,7 +7,7 @@ fitted on the plant's returns and beyond it extrapolates optimistically along it
 gradient (the diagnosis, ``online/diagnosis.py``). That reach is right for a first step and
 wrong for the rest: a step the plant confirmed moves the data with it, so the next one may
 go further, and with the paper's two improvements per sensor in Cases 2 and 3 a fixed
-reach stops them near 80% of the gap (README "The new improvement step"). Halving their
+reach stops them near 80% of the gap (docs/improvement-step.md). Halving their
 periods to take more band-sized steps closes more, but then 6-12% of the steps raise the
 cost: nothing checks a step before it stays. A trust region checks each step on the
 plant and sets the next one's reach by what it found.

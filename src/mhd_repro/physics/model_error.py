@@ -1,5 +1,5 @@
 """The actual plant as a flight meets it: the model-error families beyond the
-recombination factor (config ``actual_plant``, README "Model errors of several kinds").
+recombination factor (config ``actual_plant``, docs/model-errors.md).
 
 Spec section 2 makes the actual plant the nominal model with beta x
 ``recombination_factor``: a smooth, stationary error. The families add three departures,
