@@ -2,6 +2,11 @@
 # on-line learning <- figures). Run `snakemake -c2 all`; the package must be installed
 # editable (`pip install -e .`), because the rules run `python -m mhd_repro` and track
 # src/ as code inputs.
+#
+# The HTML report (one self-contained file: every figure and table of every target, with
+# its caption from workflow/report/), from the results as they are, committed or rerun; it
+# runs no job and needs no trained network (the README shows it; tests/test_report.py):
+#   snakemake --report report.html all baselines model_errors diagnosis sweep
 from snakemake.utils import min_version, validate
 
 min_version("9.20")
@@ -10,6 +15,9 @@ configfile: "config/config.yaml"
 
 
 validate(config, "workflow/schemas/config.schema.yaml")
+
+
+report: "workflow/report/workflow.rst"
 
 
 include: "workflow/rules/common.smk"

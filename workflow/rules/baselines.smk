@@ -88,9 +88,11 @@ rule baseline_table:
     output:
         runs=f"{BASELINES_DIR}/runs.csv",
         csv=report("results/tables/baselines.csv", caption="../report/baselines_table.rst",
-                   category="Tables"),
+                   category="Baselines", subcategory="Tables"),
         markdown="results/tables/baselines.md",
-        ranking="results/tables/baselines_ranking.csv",
+        ranking=report("results/tables/baselines_ranking.csv",
+                       caption="../report/baselines_ranking.rst", category="Baselines",
+                       subcategory="Tables"),
     params:
         runs=lambda wildcards: baseline_run_arguments(),
         held_out=HELD_OUT,
@@ -114,7 +116,7 @@ rule figure_baselines:
         metrics=rules.baseline_table.input.metrics,
     output:
         report("figures/baselines.png", caption="../report/baselines.rst",
-               category="On-line learning", subcategory="Baselines"),
+               category="Baselines", subcategory="Figures"),
     params:
         runs=lambda wildcards: baseline_run_arguments(),
         seeds=len(SEEDS),
@@ -137,7 +139,8 @@ rule improvement_step_table:
     output:
         runs=f"{BASELINES_DIR}/improvement_step_runs.csv",
         csv=report("results/tables/improvement_step.csv",
-                   caption="../report/improvement_step_table.rst", category="Tables"),
+                   caption="../report/improvement_step_table.rst",
+                   category="Improvement step", subcategory="Tables"),
         markdown="results/tables/improvement_step.md",
     params:
         runs=lambda wildcards: baseline_run_arguments(IMPROVEMENT_STEP_RUNS),
@@ -162,7 +165,7 @@ rule figure_improvement_step:
         metrics=rules.improvement_step_table.input.metrics,
     output:
         report("figures/improvement_step.png", caption="../report/improvement_step.rst",
-               category="On-line learning", subcategory="Baselines"),
+               category="Improvement step", subcategory="Figures"),
     params:
         runs=lambda wildcards: baseline_run_arguments(IMPROVEMENT_STEP_RUNS),
         seeds=len(SEEDS),

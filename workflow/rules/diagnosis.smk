@@ -43,7 +43,9 @@ rule diagnosis_table:
         code=code("analysis.diagnosis"),
         files=[diagnosis_file(s, c) for s in DEVELOPMENT_SEEDS for c in CASE_KEYS],
     output:
-        csv="results/tables/improvement_diagnosis.csv",
+        csv=report("results/tables/improvement_diagnosis.csv",
+                   caption="../report/improvement_diagnosis_table.rst",
+                   category="Improvement diagnosis", subcategory="Tables"),
         markdown="results/tables/improvement_diagnosis.md",
     params:
         seeds=len(DEVELOPMENT_SEEDS),
@@ -63,7 +65,7 @@ rule figure_diagnosis:
         files=rules.diagnosis_table.input.files,
     output:
         report("figures/improvement_diagnosis.png", caption="../report/improvement_diagnosis.rst",
-               category="On-line learning", subcategory="Improvement diagnosis"),
+               category="Improvement diagnosis", subcategory="Figures"),
     params:
         seeds=len(DEVELOPMENT_SEEDS),
         exploration=lookup(dpath="exploration", within=config),

@@ -54,7 +54,7 @@ rule figure_q:
                                       case=CASE_OF_FIGURE[w.figure]),
     output:
         report("figures/{figure}_q.png", caption="../report/figure_q.rst",
-               category="On-line learning", subcategory="Average Q (Figs. 4, 6, 8)"),
+               category="Paper figures", subcategory="Average Q (Figs. 4, 6, 8)"),
     wildcard_constraints:
         figure="|".join(Q_FIGURES.values()),
     params:
@@ -75,7 +75,7 @@ rule figure_profiles:
         metrics=lambda w: expand(rules.online.output.metrics, case=CASE_OF_FIGURE[w.figure]),
     output:
         report("figures/{figure}_profiles.png", caption="../report/figure_profiles.rst",
-               category="On-line learning", subcategory="Profiles (Figs. 5, 7, 9)"),
+               category="Paper figures", subcategory="Profiles (Figs. 5, 7, 9)"),
     wildcard_constraints:
         figure="|".join(PROFILE_FIGURES.values()),
     params:
@@ -120,10 +120,11 @@ rule tables:
         optimum=rules.optimum.output.metrics,
     output:
         table_i_csv=report("results/tables/table1_cost_weights.csv",
-                           caption="../report/table_i.rst", category="Tables"),
+                           caption="../report/table_i.rst", category="Paper figures",
+                           subcategory="Tables (Table I, results)"),
         table_i_md="results/tables/table1_cost_weights.md",
         results_csv=report("results/tables/results.csv", caption="../report/results_table.rst",
-                           category="Tables"),
+                           category="Paper figures", subcategory="Tables (Table I, results)"),
         results_md="results/tables/results.md",
     params:
         config_file=CONFIG_FILE,

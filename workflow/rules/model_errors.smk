@@ -198,9 +198,11 @@ rule model_error_table:
     output:
         runs=f"{MODEL_ERRORS_DIR}/runs.csv",
         csv=report("results/tables/model_errors.csv", caption="../report/model_errors_table.rst",
-                   category="Tables"),
+                   category="Model errors", subcategory="Tables"),
         markdown="results/tables/model_errors.md",
-        ranking="results/tables/model_errors_ranking.csv",
+        ranking=report("results/tables/model_errors_ranking.csv",
+                       caption="../report/model_errors_ranking.rst", category="Model errors",
+                       subcategory="Tables"),
     params:
         runs=lambda wildcards: model_error_run_arguments(),
         held_out=HELD_OUT,
@@ -224,9 +226,9 @@ rule figure_model_errors:
         metrics=rules.model_error_table.input.metrics,
     output:
         map=report("figures/model_errors.png", caption="../report/model_errors.rst",
-                   category="On-line learning", subcategory="Model errors"),
+                   category="Model errors", subcategory="Figures"),
         curves=report("figures/model_error_curves.png", caption="../report/model_error_curves.rst",
-                      category="On-line learning", subcategory="Model errors"),
+                      category="Model errors", subcategory="Figures"),
     params:
         runs=lambda wildcards: model_error_run_arguments(),
         seeds=len(SEEDS),
@@ -260,10 +262,14 @@ rule figure_spsa_diagnosis:
         optimum=lambda w: family_optimum(DIAGNOSED["family"]),
     output:
         figure=report("figures/spsa_load_diagnosis.png", caption="../report/spsa_diagnosis.rst",
-                      category="On-line learning", subcategory="Model errors"),
+                      category="Model errors", subcategory="SPSA diagnosis"),
         gaps=f"{MODEL_ERRORS_DIR}/spsa_diagnosis/gaps.csv",
-        summary=f"{MODEL_ERRORS_DIR}/spsa_diagnosis/gap_summary.csv",
-        by_load=f"{MODEL_ERRORS_DIR}/spsa_diagnosis/by_load.csv",
+        summary=report(f"{MODEL_ERRORS_DIR}/spsa_diagnosis/gap_summary.csv",
+                       caption="../report/spsa_diagnosis_gaps.rst", category="Model errors",
+                       subcategory="SPSA diagnosis"),
+        by_load=report(f"{MODEL_ERRORS_DIR}/spsa_diagnosis/by_load.csv",
+                       caption="../report/spsa_diagnosis_by_load.rst",
+                       category="Model errors", subcategory="SPSA diagnosis"),
     params:
         family=DIAGNOSED["family"],
         seeds=len(SEEDS),

@@ -83,10 +83,11 @@ rule seed_statistics:
     output:
         runs=f"{SEEDS_DIR}/runs.csv",
         csv=report("results/tables/seeds.csv", caption="../report/seeds_table.rst",
-                   category="Tables"),
+                   category="Seeds", subcategory="Tables"),
         markdown="results/tables/seeds.md",
         paper_check_csv=report("results/tables/paper_check.csv",
-                               caption="../report/paper_check_table.rst", category="Tables"),
+                               caption="../report/paper_check_table.rst", category="Seeds",
+                               subcategory="Tables"),
         paper_check_markdown="results/tables/paper_check.md",
     params:
         runs=lambda wildcards: run_arguments(SEED_RUNS),
@@ -112,7 +113,7 @@ rule figure_learning_curves:
         metrics=rules.seed_statistics.input.metrics,
     output:
         report("figures/learning_curves.png", caption="../report/learning_curves.rst",
-               category="On-line learning", subcategory="Over seeds"),
+               category="Seeds", subcategory="Figures"),
     params:
         runs=lambda wildcards: run_arguments(SEED_RUNS),
         seeds=len(SEEDS),
@@ -135,7 +136,7 @@ rule claims:
         verification=[f"{seed_run_dir(s, c)}/verification.csv" for s, _, c in SEED_RUNS],
     output:
         csv=report("results/tables/claims.csv", caption="../report/claims_table.rst",
-                   category="Tables"),
+                   category="Seeds", subcategory="Tables"),
         markdown="results/tables/claims.md",
         per_seed=f"{SEEDS_DIR}/claims_per_seed.csv",
     params:

@@ -72,7 +72,8 @@ rule sweep_tables:
         metrics=[f"{run_dir(s, f, c)}/metrics.json" for s, f, c in SWEEP_RUNS],
     output:
         runs=f"{SWEEP_DIR}/runs.csv",
-        summary=f"{SWEEP_DIR}/summary.csv",
+        summary=report(f"{SWEEP_DIR}/summary.csv", caption="../report/sweep_table.rst",
+                       category="Sweeps", subcategory="Tables"),
         markdown=f"{SWEEP_DIR}/summary.md",
     params:
         runs=lambda wildcards: run_arguments(SWEEP_RUNS),
@@ -96,9 +97,16 @@ rule sweep_figures:
         metrics=rules.sweep_tables.input.metrics,
         verification=[f"{run_dir(s, f, c)}/verification.csv" for s, f, c in SWEEP_RUNS],
     output:
-        seeds="figures/sweeps/exit_mach_seeds.png",
-        model_error="figures/sweeps/exit_mach_model_error.png",
-        **{f"q_band_{case}": f"figures/sweeps/q_band_{case}.png" for case in CASE_KEYS},
+        seeds=report("figures/sweeps/exit_mach_seeds.png",
+                     caption="../report/sweep_exit_mach_seeds.rst", category="Sweeps",
+                     subcategory="Exit Mach"),
+        model_error=report("figures/sweeps/exit_mach_model_error.png",
+                           caption="../report/sweep_exit_mach_model_error.rst",
+                           category="Sweeps", subcategory="Exit Mach"),
+        **{f"q_band_{case}": report(f"figures/sweeps/q_band_{case}.png",
+                                    caption="../report/sweep_q_band.rst", category="Sweeps",
+                                    subcategory="Average Q over seeds (Figs. 4, 6, 8)")
+           for case in CASE_KEYS},
     params:
         runs=lambda wildcards: run_arguments(SWEEP_RUNS),
         main_factor=MAIN_FACTOR,
