@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import workflow_run
 
 from mhd_repro.cli import COMMANDS
 from mhd_repro.code_inputs import code_inputs, import_closure
@@ -21,14 +22,8 @@ SRC = REPO / "src"
 
 def rule_code_inputs() -> dict[str, tuple[str, list[str]]]:
     """Rule -> (the sub-command its shell runs, its code inputs), from the workflow."""
-    snakemake_api = pytest.importorskip("snakemake.api")
-    from snakemake.settings.types import (ConfigSettings, OutputSettings, ResourceSettings,
-                                          StorageSettings)
-    with snakemake_api.SnakemakeApi(OutputSettings()) as api:
-        workflow = api.workflow(snakefile=REPO / "Snakefile", workdir=REPO,
-                                resource_settings=ResourceSettings(),
-                                config_settings=ConfigSettings(),
-                                storage_settings=StorageSettings())._workflow
+    pytest.importorskip("snakemake.api")
+    with workflow_run.parsed_workflow(REPO) as workflow:
         found = {}
         for rule in workflow.rules:
             command = re.search(r"python -m mhd_repro ([\w-]+)", rule.shellcmd or "")

@@ -6,8 +6,7 @@ import pytest
 import docs_check
 
 PAGES = docs_check.pages()
-TABLES = ["table1_cost_weights", "results", "seeds", "paper_check", "claims", "baselines",
-          "improvement_diagnosis", "improvement_step", "model_errors"]
+TABLES = sorted(p.stem for p in (docs_check.REPO / "results" / "tables").glob("*.md"))
 
 
 @pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])

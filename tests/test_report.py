@@ -18,9 +18,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import workflow_run
 
 REPO = Path(__file__).resolve().parents[1]
-REPORT_LINE = re.compile(r"^(?:#|)\s+(snakemake --report report\.html(?: [\w-]+)+)\s*$", re.M)
+REPORT_LINE = re.compile(r"^#?\s+(snakemake --report report\.html(?: [\w-]+)+)\s*$", re.M)
 
 
 def report_command() -> list[str]:
@@ -34,24 +35,17 @@ def report_command() -> list[str]:
 
 
 def tracked(*paths: str) -> set[str]:
-    done = subprocess.run(["git", "-C", str(REPO), "ls-files", "-z", *paths],
-                          capture_output=True, text=True, check=True)
-    return set(filter(None, done.stdout.split("\0")))
+    return workflow_run.tracked(REPO, *paths)
 
 
 @pytest.fixture(scope="module")
 def workflow():
     """(rule name -> its outputs as (path pattern, regex, ReportObject or None),
     target rule name -> its input files), from the parsed workflow."""
-    snakemake_api = pytest.importorskip("snakemake.api")
+    pytest.importorskip("snakemake.api")
     from snakemake.io import get_flag_value, is_flagged
-    from snakemake.settings.types import (ConfigSettings, OutputSettings, ResourceSettings,
-                                          StorageSettings)
-    with snakemake_api.SnakemakeApi(OutputSettings()) as api:
-        parsed = api.workflow(snakefile=REPO / "Snakefile", workdir=REPO,
-                              resource_settings=ResourceSettings(),
-                              config_settings=ConfigSettings(),
-                              storage_settings=StorageSettings())._workflow
+
+    with workflow_run.parsed_workflow(REPO) as parsed:
         outputs, targets = {}, {}
         for rule in parsed.rules:
             outputs[rule.name] = [
@@ -114,8 +108,6 @@ def test_the_report_command_builds_on_the_committed_results_alone(workflow, tmp_
     """The README's report command on a copy of the working tree (committed results and
     figures, no trained network, no Snakemake records): a report with every marked file
     and its caption, no job run, nothing written but the report (about 20 s)."""
-    import workflow_run
-
     root = tmp_path / "repo"
     workflow_run.snapshot(REPO, root)
     assert not list(root.glob("results/**/*.npz")), "a fresh copy has no trained networks"

@@ -27,6 +27,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -80,6 +81,25 @@ def head_commit(repo: Path) -> str:
 def _git(repo: Path, *args: str, env: dict | None = None) -> str:
     return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True,
                           check=True, env=env).stdout.strip()
+
+
+def tracked(repo: Path, *paths: str) -> set[str]:
+    """The files git tracks under ``paths`` of ``repo``, relative to it."""
+    return set(filter(None, _git(repo, "ls-files", "-z", *paths).split("\0")))
+
+
+@contextmanager
+def parsed_workflow(repo: Path):
+    """``repo``'s Snakefile parsed by Snakemake's API (rules, their inputs and outputs),
+    without a DAG or a run; usable inside the ``with``."""
+    from snakemake import api as snakemake_api
+    from snakemake.settings.types import (ConfigSettings, OutputSettings, ResourceSettings,
+                                          StorageSettings)
+    with snakemake_api.SnakemakeApi(OutputSettings()) as api:
+        yield api.workflow(snakefile=repo / "Snakefile", workdir=repo,
+                           resource_settings=ResourceSettings(),
+                           config_settings=ConfigSettings(),
+                           storage_settings=StorageSettings())._workflow
 
 
 def working_tree(repo: Path) -> str:
